@@ -70,3 +70,33 @@ def test_a_diverging_episode_is_a_failed_g_that_optimisers_skip():
     for x, value in zip(result.x[0], result.g[0], strict=True):
         state = optimiser.tell(state, x, value)
     assert int(state.count) == 4 and not bool(jnp.any(valid_mask(state)))
+
+
+def test_mjx_rollouts_diverging_at_extreme_theta_get_zero_weight_and_are_counted():
+    """Half-Cheetah: a mass scale near float32's maximum overflows MJX's dynamics to NaN.
+
+    With psi = Gamma(mean 1e20, std 1e20), alpha = mu^2 / sigma^2 overflows too, so every
+    theta draw and every rollout is non-finite: MPPI keeps its plan at every step, the
+    count says so, and the true system (kappa_m = 1) still yields a finite g.
+    """
+    task = make("half_cheetah")
+    state = jax.jit(task.env.reset)(jax.random.key(0), jnp.array([1.0]))
+    thetas = jnp.array([[1.0], [3e38]])
+    stepped = jax.jit(jax.vmap(task.env.step, in_axes=(None, None, 0)))(state, jnp.ones(6), thetas)
+    finite = np.isfinite(np.asarray(stepped.qpos)).all(axis=1)
+    assert finite.tolist() == [True, False]
+
+    config = EvalConfig(num_samples=4, horizon=2, num_episodes=1, episode_length=3)
+    evaluate = jax.jit(make_evaluate(task, config))
+    total = config.num_samples * config.num_episodes * config.episode_length
+    params = MPPIParams(jnp.asarray(0.1), jnp.asarray(0.5))
+    g, metrics = evaluate(
+        jax.random.key(1), params, GammaParams(jnp.array([1e20]), jnp.array([1e20]))
+    )
+    assert np.isfinite(float(g))
+    assert int(metrics.nonfinite_rollouts) == total
+    assert int(metrics.kept_plan_steps) == config.num_episodes * config.episode_length
+    g, metrics = evaluate(
+        jax.random.key(1), params, GammaParams(jnp.array([1.0]), jnp.array([0.01]))
+    )
+    assert np.isfinite(float(g)) and int(metrics.nonfinite_rollouts) == 0
