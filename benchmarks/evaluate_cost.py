@@ -3,7 +3,7 @@
 Times ``vmap(evaluate)`` over ``--candidates`` points (the lock-step methods x seeds of a
 sweep) at the task's Table 1 settings, compile and run separately, median of repeats.
 
-    python benchmarks/evaluate_cost.py --systems pendulum,panda_reach --candidates 21
+    python -m benchmarks.evaluate_cost --systems pendulum,panda_reach --candidates 21
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import jax  # noqa: E402
 
 from amppi import envs  # noqa: E402
 from amppi.loop import EvalConfig, decode, make_evaluate  # noqa: E402
+from benchmarks.common import emit_table  # noqa: E402
 
 
 def objective(task, evaluate):
@@ -66,11 +67,7 @@ def main() -> None:
             f"{n_e} | {steps} | {compile_s:.1f} | {run_s:.3f} |"
         )
         print(lines[-1], flush=True)
-    table = "\n".join(lines)
-    print(table)
-    if args.out:
-        with open(args.out, "a") as f:
-            f.write(table + "\n")
+    emit_table(lines, args.out)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ For one system, times (compilation excluded, median of repeats) the adaptive loo
 all methods in lock-step (their candidates evaluated in one vmapped call per
 iteration) against the same methods run one after another, seeds vmapped in both.
 
-    python benchmarks/lockstep.py --system pendulum --methods random,bore-mlp,tpe,cmaes
+    python -m benchmarks.lockstep --system pendulum --methods random,bore-mlp,tpe,cmaes
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import jax.numpy as jnp  # noqa: E402
 from amppi import envs  # noqa: E402
 from amppi.loop import EvalConfig, make_run  # noqa: E402
 from amppi.optim import registry  # noqa: E402
+from benchmarks.common import emit_table  # noqa: E402
 
 
 def timed(fn, keys, repeats: int) -> tuple[float, float]:
@@ -77,11 +78,7 @@ def main() -> None:
         f"{lock_run:.2f} | {sep_run:.2f} | {sep_run / lock_run:.2f} | {lock_compile:.1f} | "
         f"{sep_compile:.1f} |",
     ]
-    table = "\n".join(lines)
-    print(table)
-    if args.out:
-        with open(args.out, "a") as f:
-            f.write(table + "\n")
+    emit_table(lines, args.out)
 
 
 if __name__ == "__main__":

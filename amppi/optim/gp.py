@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -410,17 +410,20 @@ def _check_float(name: str, value: object, *, strict: bool) -> None:
 def _make_gp(
     dim: int,
     budget: int,
-    *,
-    num_initial: int,
-    delta: float,
-    fit_restarts: int,
-    fit_steps: int,
-    acq_samples: int,
-    acq_restarts: int,
-    acq_steps: int,
     condition: Callable[[Array, Observations, Float[Array, " p"]], Posterior],
+    *,
+    num_initial: int = 5,
+    delta: float = 3.0,
+    fit_restarts: int = 5,
+    fit_steps: int = 50,
+    acq_samples: int = 1024,
+    acq_restarts: int = 10,
+    acq_steps: int = 30,
 ) -> Optimiser:
-    """GP-BO over :class:`GPState`; ``condition(key, obs, hyper)`` gives the posterior."""
+    """GP-BO over :class:`GPState`; ``condition(key, obs, hyper)`` gives the posterior.
+
+    The keyword options are those of :func:`make_gp_homo`, with their defaults.
+    """
     check_sizes(dim, budget, num_initial)
     _check_float("delta", delta, strict=False)
     for name, value in (
@@ -474,18 +477,7 @@ def _make_gp(
     return Optimiser(init, ask, tell)
 
 
-def make_gp_homo(
-    dim: int,
-    budget: int,
-    *,
-    num_initial: int = 5,
-    delta: float = 3.0,
-    fit_restarts: int = 5,
-    fit_steps: int = 50,
-    acq_samples: int = 1024,
-    acq_restarts: int = 10,
-    acq_steps: int = 30,
-) -> Optimiser:
+def make_gp_homo(dim: int, budget: int, **options: Any) -> Optimiser:
     """GP-BO with homoscedastic Gaussian noise and UCB (BO_homo of Sec. 5.2).
 
     Each ask refits the hyper-parameters ``(l, s^2, sigma_n^2)`` by multi-start L-BFGS on
@@ -497,13 +489,14 @@ def make_gp_homo(
     Args:
         dim: search-space dimension ``d``.
         budget: number of evaluations, the capacity of the observation buffer.
-        num_initial: uniform random points before the GP is used.
-        delta: UCB balance factor (paper: 3).
-        fit_restarts: starts of the marginal-likelihood fit.
-        fit_steps: L-BFGS iterations per fit start.
-        acq_samples: uniform points scored to choose acquisition starts.
-        acq_restarts: L-BFGS starts of the acquisition maximisation.
-        acq_steps: L-BFGS iterations per acquisition start.
+        **options: keyword options, defaults in brackets:
+            ``num_initial`` uniform random points before the GP is used [5];
+            ``delta`` the UCB balance factor [3, the paper's];
+            ``fit_restarts`` starts of the marginal-likelihood fit [5];
+            ``fit_steps`` L-BFGS iterations per fit start [50];
+            ``acq_samples`` uniform points scored to choose acquisition starts [1024];
+            ``acq_restarts`` L-BFGS starts of the acquisition maximisation [10];
+            ``acq_steps`` L-BFGS iterations per acquisition start [30].
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`.
@@ -515,33 +508,16 @@ def make_gp_homo(
         lengthscale, signal_var, noise_var = unpack_homoscedastic(hyper)
         return posterior(obs.x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var))
 
-    return _make_gp(
-        dim,
-        budget,
-        num_initial=num_initial,
-        delta=delta,
-        fit_restarts=fit_restarts,
-        fit_steps=fit_steps,
-        acq_samples=acq_samples,
-        acq_restarts=acq_restarts,
-        acq_steps=acq_steps,
-        condition=condition,
-    )
+    return _make_gp(dim, budget, condition, **options)
 
 
 def make_gp_hetero(
     dim: int,
     budget: int,
     *,
-    num_initial: int = 5,
-    delta: float = 3.0,
-    fit_restarts: int = 5,
-    fit_steps: int = 50,
-    acq_samples: int = 1024,
-    acq_restarts: int = 10,
-    acq_steps: int = 30,
     svi_steps: int = 300,
     svi_learning_rate: float = 0.05,
+    **options: Any,
 ) -> Optimiser:
     """GP-BO with log-quadratic input-dependent noise and UCB (BO_hetero of Sec. 5.2).
 
@@ -552,15 +528,10 @@ def make_gp_hetero(
     Args:
         dim: search-space dimension ``d``.
         budget: number of evaluations, the capacity of the observation buffer.
-        num_initial: uniform random points before the GP is used.
-        delta: UCB balance factor (paper: 3).
-        fit_restarts: starts of the homoscedastic marginal-likelihood fit.
-        fit_steps: L-BFGS iterations per fit start.
-        acq_samples: uniform points scored to choose acquisition starts.
-        acq_restarts: L-BFGS starts of the acquisition maximisation.
-        acq_steps: L-BFGS iterations per acquisition start.
         svi_steps: Adam steps of the MAP fit.
         svi_learning_rate: Adam's learning rate.
+        **options: the options of :func:`make_gp_homo` (``fit_*`` fit the
+            homoscedastic start).
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`.
@@ -579,15 +550,4 @@ def make_gp_hetero(
         finite = jnp.all(jnp.isfinite(hetero.chol)) & jnp.all(jnp.isfinite(hetero.alpha))
         return jax.tree.map(lambda a, b: jnp.where(finite, a, b), hetero, homo)
 
-    return _make_gp(
-        dim,
-        budget,
-        num_initial=num_initial,
-        delta=delta,
-        fit_restarts=fit_restarts,
-        fit_steps=fit_steps,
-        acq_samples=acq_samples,
-        acq_restarts=acq_restarts,
-        acq_steps=acq_steps,
-        condition=condition,
-    )
+    return _make_gp(dim, budget, condition, **options)

@@ -7,6 +7,7 @@ optional module only fails the name that needs it.
 from __future__ import annotations
 
 import importlib
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -49,6 +50,13 @@ def make(name: str, dim: int, budget: int, **options: Any) -> Optimiser:
         **options: keyword options of that factory (``num_initial``, ...).
 
     Raises:
-        ValueError: unknown ``name``, or sizes/options the factory rejects.
+        ValueError: unknown ``name`` or option, or sizes/options the factory rejects.
     """
-    return get(name)(dim, budget, **options)
+    factory = get(name)
+    try:
+        return factory(dim, budget, **options)
+    except TypeError as error:
+        unknown = re.search(r"unexpected keyword argument '(\w+)'", str(error))
+        if unknown is None:
+            raise
+        raise ValueError(f"unknown option {unknown.group(1)!r} for optimiser {name!r}") from None

@@ -9,6 +9,7 @@ import pytest
 from amppi.control import MPPIConfig, MPPIParams, mppi
 from amppi.distributions import GammaParams
 from amppi.envs import fetch_reach, make, mjx_common
+from tests.envs.rollouts import batched_rollouts
 
 STEPS = 50
 SEEDS = 3
@@ -78,20 +79,8 @@ def start(env):
 @pytest.fixture(scope="module")
 def rollouts(env):
     """Jitted ``(B, N, 3)`` actions x ``(B, 1)`` thetas -> grip position, qpos, qvel per step."""
-
-    @jax.jit
-    def run(state, actions, thetas):
-        def one(actions, theta):
-            def body(s, a):
-                after = env.step(s, a, theta)
-                return after, (after.site_xpos[grip], after.qpos, after.qvel)
-
-            return jax.lax.scan(body, state, actions)[1]
-
-        return jax.vmap(one)(actions, thetas)
-
     grip = fetch_reach.load_model().site("robot0:grip").id
-    return run
+    return batched_rollouts(env, lambda _, after: (after.site_xpos[grip], after.qpos, after.qvel))
 
 
 def test_matches_c_mujoco_for_50_steps_at_three_damping_scales(rollouts, start):

@@ -9,6 +9,7 @@ import pytest
 from amppi.control import MPPIConfig, MPPIParams, mppi
 from amppi.distributions import GammaParams
 from amppi.envs import half_cheetah, make, mjx_common
+from tests.envs.rollouts import batched_rollouts
 
 PARITY_STEPS = 50
 EPISODE = 40
@@ -101,18 +102,7 @@ def env():
 @pytest.fixture(scope="module")
 def rollouts(env):
     """Jitted ``(B, N, A)`` action sequences x ``(B, 1)`` thetas -> ``(B, N, 6)`` leg angles."""
-
-    @jax.jit
-    def run(state, actions, thetas):
-        def one(actions, theta):
-            def body(s, a):
-                return env.step(s, a, theta), s.qpos[3:]
-
-            return jax.lax.scan(body, state, actions)[1]
-
-        return jax.vmap(one)(actions, thetas)
-
-    return run
+    return batched_rollouts(env, lambda before, _: before.qpos[3:])
 
 
 @pytest.fixture(scope="module")

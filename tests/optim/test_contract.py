@@ -117,3 +117,9 @@ def test_make_passes_options() -> None:
     assert isinstance(opt, Optimiser)
     with pytest.raises(ValueError, match="epochs"):
         make("bore-mlp", DIM, BUDGET, epochs=0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_an_unknown_option_is_named_in_the_error(name):
+    with pytest.raises(ValueError, match=f"unknown option 'bogus' for optimiser '{name}'"):
+        make(name, 2, 10, bogus=1)
