@@ -72,9 +72,11 @@ def figure3(rows: list[dict], path: Path) -> None:
 def table2(rows: list[dict]) -> str:
     """Per system and method: the best g found (R_max), its episode std (R_sigma), phi and psi.
 
-    R_max is the best g over all seeds and iterations; "seeds" gives the mean ± std
-    over seeds of each seed's best g.
+    R_max is the best g over all seeds and iterations; "seeds' best" gives the mean ± std
+    over seeds of each seed's best g, and "Fig. 3 at n" Figure 3's end point: the mean ±
+    std over seeds of ``(1/n) sum_i g_i`` over each seed's ``n`` iterations.
     """
+    curves = _curves(rows)
     by_cell: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in rows:
         by_cell[(r["system"], r["method"])].append(r)
@@ -86,22 +88,31 @@ def table2(rows: list[dict]) -> str:
         for method in methods:
             cell = [r for r in by_cell[(system, method)] if np.isfinite(r["g"])]
             if not cell:
-                body.append(f"| {method} | failed | | |")
+                body.append(f"| {method} | failed | | | |")
                 continue
             best = max(cell, key=lambda r: r["g"])
             per_seed = [
                 max(r["g"] for r in cell if r["seed"] == s)
                 for s in sorted({r["seed"] for r in cell})
             ]
+            final = averaged_cumulative_reward(curves[system][method])[:, -1]
             values = {**best["phi"], **best["psi"]}
             names = names or list(values)
             body.append(
                 f"| {method} | {best['g']:.2f} | {best['g_std']:.2f} | "
                 f"{np.mean(per_seed):.2f} ± {np.std(per_seed):.2f} | "
+                f"{np.nanmean(final):.2f} ± {np.nanstd(final):.2f} | "
                 + " | ".join(f"{values[n]:.4g}" for n in names)
                 + " |"
             )
-        header = ["method", "R_max", "R_sigma", "seeds' best (mean ± std)", *(names or [])]
+        header = [
+            "method",
+            "R_max",
+            "R_sigma",
+            "seeds' best (mean ± std)",
+            "Fig. 3 at n (mean ± std)",
+            *(names or []),
+        ]
         lines += [
             f"### {system}",
             "",

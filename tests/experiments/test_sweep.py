@@ -27,7 +27,8 @@ def test_tiny_sweep_writes_rows_plots_and_resumes(tmp_path):
     assert {(r["seed"], r["iteration"]) for r in rows} == {(s, t) for s in (0, 1) for t in range(3)}
     for name in ("results.csv", "manifest.json", "figure3.png", "table2.md"):
         assert (tmp_path / name).stat().st_size > 0
-    assert "| random |" in (tmp_path / "table2.md").read_text()
+    table = (tmp_path / "table2.md").read_text()
+    assert "| random |" in table and "Fig. 3 at n" in table
     assert rows[0]["phi"].keys() == {"temperature", "noise_std"}
     assert rows[0]["psi"].keys() == {"length_mean", "length_std"}
 
