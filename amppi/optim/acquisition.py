@@ -3,18 +3,21 @@
 Two fixed-cost strategies for ``argmax_{x in [0, 1]^d} h(x)`` (paper Eq. (max_acquisition)):
 
 - :func:`maximise_by_gradient` for smooth scores (an MLP's logit): screen random
-  points, then run projected Adam ascent from the best of them and from given
-  incumbents (the best observed points), and return the best end point. The score
-  may be capped (``saturation``): every point above the cap is a maximiser, and
-  the first random one wins, so a plateau of certain positives yields a random
-  point of the plateau rather than the extreme of an extrapolating score.
+  points (optionally Gaussian perturbations of given incumbents, the best observed
+  points, ahead of uniform ones), then run projected Adam ascent from the best of
+  them and from the incumbents, and return the best end point. The score may be
+  capped (``saturation``): every point above the cap is a maximiser, and the first
+  screened one wins, so a plateau of certain positives yields a random point of the
+  plateau (near an incumbent when a perturbation reaches it) rather than the
+  extreme of an extrapolating score.
 - :func:`maximise_by_evolution` for piecewise-constant scores (a random forest):
   random search, then a few rounds of Gaussian perturbation of the elites with a
   shrinking step; the score may be capped in the same way.
 
-Incumbents seed the search. Random points come before them in every ranking, so an
-incumbent comes back unchanged (a re-evaluation of an observed point) only when it
-beats every random start's end point; the evolutionary search only perturbs them.
+Incumbents seed the search. Random points (perturbations included) come before them
+in every ranking, so an incumbent comes back unchanged (a re-evaluation of an
+observed point) only when it beats every random start's end point; the evolutionary
+search only perturbs them.
 """
 
 from __future__ import annotations
@@ -48,7 +51,11 @@ class GradientConfig:
         num_steps: Adam steps per start.
         learning_rate: Adam step size, in unit-cube units.
         saturation: the score is capped at this value (``inf``: no cap); every point at
-            the cap counts as a maximiser, and the earliest random one is returned.
+            the cap counts as a maximiser, and the earliest screened one is returned.
+        num_local: Gaussian perturbations of the incumbents (cycling through them)
+            screened ahead of the ``num_candidates`` uniform points, so that at the
+            cap a point near an incumbent wins; 0 screens uniform points only.
+        local_scale: standard deviation of the perturbations, in unit-cube units.
     """
 
     num_candidates: int = 2048
@@ -56,9 +63,15 @@ class GradientConfig:
     num_steps: int = 50
     learning_rate: float = 0.05
     saturation: float = math.inf
+    num_local: int = 0
+    local_scale: float = 0.1
 
     def __post_init__(self) -> None:
-        _check_positive(self, ("num_candidates", "num_starts", "num_steps", "learning_rate"))
+        _check_positive(
+            self, ("num_candidates", "num_starts", "num_steps", "learning_rate", "local_scale")
+        )
+        if self.num_local < 0:
+            raise ValueError(f"num_local must be >= 0, got {self.num_local!r}")
         if self.num_starts > self.num_candidates:
             raise ValueError(
                 f"num_starts must be <= num_candidates ({self.num_candidates}), "
@@ -106,9 +119,11 @@ def maximise_by_gradient(
 ) -> Float[Array, " d"]:
     """Multi-start projected Adam ascent of ``min(score, saturation)`` over ``[0, 1]^d``.
 
-    ``num_candidates`` uniform points are screened; the ascent starts from the best
-    ``num_starts`` of them (ties in random order) and from the incumbents, and each
-    step is clipped back into the cube. Points at the cap have zero gradient and stay.
+    ``num_local`` Gaussian perturbations of the incumbents (clipped to the cube) and
+    then ``num_candidates`` uniform points are screened; the ascent starts from the
+    best ``num_starts`` of them (ties: perturbations first, each group in random
+    order) and from the incumbents, and each step is clipped back into the cube.
+    Points at the cap have zero gradient and stay.
 
     Args:
         key: PRNG key for the screened random points.
@@ -127,6 +142,13 @@ def maximise_by_gradient(
     dim = incumbents.shape[-1]
     batch_score = jax.vmap(capped)
     candidates = jax.random.uniform(key, (config.num_candidates, dim), incumbents.dtype)
+    k = incumbents.shape[0]
+    if config.num_local and k:
+        local_key = jax.random.fold_in(key, 1)
+        centres = incumbents[jnp.arange(config.num_local) % k]
+        noise = jax.random.normal(local_key, centres.shape, incumbents.dtype)
+        local = jnp.clip(centres + config.local_scale * noise, 0.0, 1.0)
+        candidates = jnp.concatenate([local, candidates])
     _, best = jax.lax.top_k(batch_score(candidates), config.num_starts)
     starts = jnp.concatenate([candidates[best], incumbents])
     tx = optax.adam(config.learning_rate)

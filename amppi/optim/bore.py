@@ -201,7 +201,7 @@ def make_bore_mlp(
     gamma_start: float = 0.5,
     gamma_end: float = 0.05,
     gamma: float | None = None,
-    num_incumbents: int = 4,
+    num_incumbents: int = 1,
     hidden: tuple[int, ...] = (32, 32),
     epochs: int = 1000,
     batch_size: int = 32,
@@ -211,6 +211,8 @@ def make_bore_mlp(
     ascent_steps: int = 50,
     ascent_learning_rate: float = 0.05,
     saturation: float = 5.0,
+    num_local: int = 256,
+    local_scale: float = 0.1,
 ) -> Optimiser:
     """BORE-MLP (paper Section 5.2): an MLP classifier, its logit maximised by gradient ascent.
 
@@ -225,17 +227,39 @@ def make_bore_mlp(
     with far fewer epochs the logits stay below it and the argmax returns to the
     boundary (200 epochs: Branin regret back to random search's level).
 
+    Which near-certain positive is asked matters as much. Screening uniform points
+    only, the ask is a uniform point of the whole region the classifier calls
+    positive, which with a handful of positives in 6-D is large and mostly
+    extrapolation (late asks on Hartmann6 had a median regret of about 1.5, often
+    with coordinates on the cube's faces); the best observed point is then rarely
+    refined. So ``num_local = 256`` Gaussian perturbations (``local_scale = 0.1``)
+    of the ``num_incumbents = 1`` best observed point are screened first: when one
+    of them reaches the cap, a random one of those is asked (local refinement inside
+    the positive region); otherwise the uniform screen and the ascent decide as
+    before. Measured on Hartmann6 (noise std 0.1, 50 evaluations): mean regret
+    0.71 -> 0.42 over 40 seeds, 0.57 -> 0.41 over the benchmark's 10; on Branin
+    (0.77 -> 0.82, 20 seeds) and the heteroscedastic Branin the change is within
+    seed noise.
+    ``num_local = 0`` and ``num_incumbents = 4`` restore the uniform screen.
+
     Args:
         dim, budget, num_initial, gamma_start, gamma_end, gamma, num_incumbents: as
             in :func:`make_bore`.
         hidden, epochs, batch_size, learning_rate: the MLP and its Adam training
             (:class:`~amppi.optim.classifiers.mlp.MLPConfig`).
-        num_candidates, num_starts, ascent_steps, ascent_learning_rate, saturation:
-            the multi-start ascent (:class:`~amppi.optim.acquisition.GradientConfig`).
+        num_candidates, num_starts, ascent_steps, ascent_learning_rate, saturation,
+            num_local, local_scale: the screen and the multi-start ascent
+            (:class:`~amppi.optim.acquisition.GradientConfig`).
     """
     net = MLPConfig(tuple(hidden), epochs, batch_size, learning_rate)
     search = GradientConfig(
-        num_candidates, num_starts, ascent_steps, ascent_learning_rate, saturation
+        num_candidates,
+        num_starts,
+        ascent_steps,
+        ascent_learning_rate,
+        saturation,
+        num_local,
+        local_scale,
     )
     classifier = Classifier(
         fit=lambda key, x, z, mask: fit_mlp(key, net, x, z, mask),

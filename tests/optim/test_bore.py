@@ -125,6 +125,43 @@ def test_gradient_ascent_with_saturation_returns_a_point_at_the_cap() -> None:
     assert not np.allclose(x, x2)  # a random point of the plateau, not its centre
 
 
+def _two_plateaus(x: jax.Array) -> jax.Array:
+    """At or above 0 on a small ball around 0.3 and on the half-cube ``x_0 >= 0.5``."""
+    ball = 1.0 - jnp.sum((x - 0.3) ** 2, axis=-1) / 0.15**2
+    return jnp.maximum(ball, x[..., 0] - 0.5)
+
+
+def test_gradient_ascent_local_screen_prefers_the_incumbents_plateau() -> None:
+    incumbents = jnp.full((1, 3), 0.3)
+    keys = jax.random.split(jax.random.key(12), 8)
+
+    def search(config: GradientConfig) -> jax.Array:
+        return jax.jit(
+            jax.vmap(lambda k: maximise_by_gradient(k, config, _two_plateaus, incumbents))
+        )(keys)
+
+    uniform = search(GradientConfig(num_candidates=256, num_starts=4, saturation=0.0))
+    local = search(
+        GradientConfig(
+            num_candidates=256, num_starts=4, saturation=0.0, num_local=64, local_scale=0.05
+        )
+    )
+    assert bool(jnp.all(_two_plateaus(uniform) >= -1e-4))
+    assert bool(jnp.all(_two_plateaus(local) >= -1e-4))
+    # Uniform screening finds the big plateau; the local screen the incumbent's one.
+    assert bool(jnp.all(uniform[:, 0] >= 0.5))
+    distance = jnp.linalg.norm(local - 0.3, axis=-1)
+    assert float(jnp.max(distance)) <= 0.15 + 1e-4
+    assert float(jnp.min(jnp.std(local, axis=0))) > 0.005  # a random point of it
+
+
+def test_gradient_config_rejects_a_negative_local_screen() -> None:
+    with pytest.raises(ValueError, match="num_local"):
+        GradientConfig(num_local=-1)
+    with pytest.raises(ValueError, match="local_scale"):
+        GradientConfig(local_scale=0.0)
+
+
 def test_evolution_finds_a_concave_maximum_and_stays_in_the_cube() -> None:
     config = EvolutionConfig(num_candidates=256, num_rounds=6)
     incumbents = jnp.full((2, 3), 0.95)

@@ -18,8 +18,9 @@ BUDGET, SEEDS = 50, 8
 # Lighter model fits than the paper's defaults, to fit CI's budget; the GP settings give the
 # same mean regret as the defaults here (0.194 and 0.193 over these 8 seeds).
 GP_FAST = dict(fit_restarts=2, fit_steps=30, acq_samples=256, acq_restarts=4, acq_steps=20)
-# BORE-MLP keeps its defaults: with 200 epochs its logits rarely reach the saturation cap
-# and the mean regret rises from 0.12 to 1.07 (random search: 1.09).
+# BORE-MLP keeps its defaults (mean regret 0.25 here; random search: 1.09). Before its
+# local screen (0.12 then), 200 epochs left its logits below the saturation cap and the
+# mean regret rose to 1.07.
 QUALITY_OPTIONS = {
     "gp-homo": GP_FAST,
     "gp-hetero": {**GP_FAST, "svi_steps": 100},
