@@ -245,10 +245,10 @@ def _device_description() -> dict:
     }
 
 
-def _git_revision() -> str | None:
+def _git(*args: str) -> str | None:
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
+            ["git", *args],
             capture_output=True,
             text=True,
             check=True,
@@ -257,6 +257,12 @@ def _git_revision() -> str | None:
         return out.stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
+
+
+def _git_revision() -> dict:
+    """HEAD, and whether tracked files differ from it (a copied tree can carry a stale .git)."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {"commit": _git("rev-parse", "HEAD"), "dirty": None if status is None else bool(status)}
 
 
 def _versions() -> dict:

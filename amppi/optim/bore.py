@@ -197,10 +197,6 @@ def make_bore_mlp(
     dim: int,
     budget: int,
     *,
-    num_initial: int = 5,
-    gamma_start: float = 0.5,
-    gamma_end: float = 0.05,
-    gamma: float | None = None,
     num_incumbents: int = 1,
     hidden: tuple[int, ...] = (32, 32),
     epochs: int = 1000,
@@ -213,6 +209,7 @@ def make_bore_mlp(
     saturation: float = 5.0,
     num_local: int = 256,
     local_scale: float = 0.1,
+    **bore_options: Any,
 ) -> Optimiser:
     """BORE-MLP (paper Section 5.2): an MLP classifier, its logit maximised by gradient ascent.
 
@@ -243,13 +240,14 @@ def make_bore_mlp(
     ``num_local = 0`` and ``num_incumbents = 4`` restore the uniform screen.
 
     Args:
-        dim, budget, num_initial, gamma_start, gamma_end, gamma, num_incumbents: as
-            in :func:`make_bore`.
+        dim, budget, num_incumbents: as in :func:`make_bore` (here 1 incumbent).
         hidden, epochs, batch_size, learning_rate: the MLP and its Adam training
             (:class:`~amppi.optim.classifiers.mlp.MLPConfig`).
         num_candidates, num_starts, ascent_steps, ascent_learning_rate, saturation,
             num_local, local_scale: the screen and the multi-start ascent
             (:class:`~amppi.optim.acquisition.GradientConfig`).
+        **bore_options: ``num_initial``, ``gamma_start``, ``gamma_end``, ``gamma`` of
+            :func:`make_bore`, with its defaults.
     """
     net = MLPConfig(tuple(hidden), epochs, batch_size, learning_rate)
     search = GradientConfig(
@@ -267,27 +265,13 @@ def make_bore_mlp(
             key, search, lambda x: mlp_logit(net, params, x), incumbents
         ),
     )
-    return make_bore(
-        dim,
-        budget,
-        classifier,
-        num_initial=num_initial,
-        gamma_start=gamma_start,
-        gamma_end=gamma_end,
-        gamma=gamma,
-        num_incumbents=num_incumbents,
-    )
+    return make_bore(dim, budget, classifier, num_incumbents=num_incumbents, **bore_options)
 
 
 def make_bore_rf(
     dim: int,
     budget: int,
     *,
-    num_initial: int = 5,
-    gamma_start: float = 0.5,
-    gamma_end: float = 0.05,
-    gamma: float | None = None,
-    num_incumbents: int = 4,
     num_trees: int = 50,
     depth: int = 8,
     num_split_candidates: int = 16,
@@ -297,6 +281,7 @@ def make_bore_rf(
     num_rounds: int = 4,
     scale: float = 0.1,
     saturation: float = 0.8,
+    **bore_options: Any,
 ) -> Optimiser:
     """BORE-RF (paper Section 5.2): a random forest of 50 trees, maximised by evolution.
 
@@ -310,13 +295,14 @@ def make_bore_rf(
     ``saturation = 1`` restores the plain argmax.
 
     Args:
-        dim, budget, num_initial, gamma_start, gamma_end, gamma, num_incumbents: as
-            in :func:`make_bore`.
+        dim, budget: as in :func:`make_bore`.
         num_trees, depth, num_split_candidates: the forest
             (:class:`~amppi.optim.classifiers.forest.ForestConfig`).
         num_candidates, num_elites, num_children, num_rounds, scale, saturation: the
             random and evolutionary search
             (:class:`~amppi.optim.acquisition.EvolutionConfig`).
+        **bore_options: ``num_initial``, ``gamma_start``, ``gamma_end``, ``gamma``,
+            ``num_incumbents`` of :func:`make_bore`, with its defaults.
     """
     forest = ForestConfig(num_trees, depth, num_split_candidates)
     search = EvolutionConfig(
@@ -328,13 +314,4 @@ def make_bore_rf(
             key, search, lambda x: forest_probability(params, x), incumbents
         ),
     )
-    return make_bore(
-        dim,
-        budget,
-        classifier,
-        num_initial=num_initial,
-        gamma_start=gamma_start,
-        gamma_end=gamma_end,
-        gamma=gamma,
-        num_incumbents=num_incumbents,
-    )
+    return make_bore(dim, budget, classifier, **bore_options)

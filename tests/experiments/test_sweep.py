@@ -1,5 +1,7 @@
 """A tiny sweep end to end: rows, plots, resume and CLI errors."""
 
+import json
+
 import pytest
 
 from experiments import results
@@ -29,6 +31,9 @@ def test_tiny_sweep_writes_rows_plots_and_resumes(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     table = (tmp_path / "table2.md").read_text()
     assert "| random |" in table and "Fig. 3 at n" in table
+    revision = json.loads((tmp_path / "manifest.json").read_text())["git_revision"]
+    assert revision.keys() == {"commit", "dirty"}  # None for both outside a git checkout
+    assert revision["commit"] is None or len(revision["commit"]) == 40
     assert rows[0]["phi"].keys() == {"temperature", "noise_std"}
     assert rows[0]["psi"].keys() == {"length_mean", "length_std"}
 
