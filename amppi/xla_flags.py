@@ -5,12 +5,12 @@ on (a Panda step 1.4 s instead of 3 ms), so CPU runs turn them off. The flag is
 unknown to GPU builds of XLA, which abort on it, so it is only set where no CUDA
 plugin for jaxlib is installed.
 
-CPU computations also run without asynchronous dispatch
-(``JAX_CPU_ENABLE_ASYNC_DISPATCH=false``): with it, a 50-iteration sweep (a
-``lax.scan`` whose body runs ``while_loop``s and a ``jax.debug.callback`` for the
-progress bar) hung at iteration 20 on the 2-core VM, every XLA thread parked on a
-futex (gdb), as in jax-ml/jax#25861; the same run without it finished. Each of
-our compiled calls runs for seconds, so dispatching them synchronously costs nothing.
+Long CPU runs hung inside jaxlib 0.10.2's runtime: a 50-iteration 7-method sweep
+stopped at a random iteration in 4 of 7 runs, in ``block_until_ready`` with every XLA
+thread idle on a futex (gdb; a lost wake-up). Synchronous dispatch and single-threaded
+Eigen did not avoid it; turning XNNPACK off (:data:`JAXLIB_0_10_CPU_FLAGS`, set for
+jaxlib 0.10 only, where it was measured) did in 4 of 4 runs. ``experiments.watchdog``
+restarts a sweep that stalls all the same, and it resumes.
 """
 
 from __future__ import annotations
@@ -18,9 +18,13 @@ from __future__ import annotations
 import os
 from importlib import metadata
 
-__all__ = ["configure"]
+__all__ = ["CPU_FLAGS", "JAXLIB_0_10_CPU_FLAGS", "configure", "cpu_flags"]
 
 CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+JAXLIB_0_10_CPU_FLAGS = (
+    "--xla_cpu_use_xnnpack=false --xla_cpu_experimental_xnn_fusion_type= "
+    "--xla_cpu_experimental_ynn_fusion_type="
+)
 
 
 def has_cuda_plugin() -> bool:
@@ -30,9 +34,18 @@ def has_cuda_plugin() -> bool:
     )
 
 
+def cpu_flags() -> str:
+    """The CPU flags for the installed jaxlib."""
+    try:
+        jaxlib = metadata.version("jaxlib")
+    except metadata.PackageNotFoundError:
+        jaxlib = ""
+    return f"{CPU_FLAGS} {JAXLIB_0_10_CPU_FLAGS}" if jaxlib.startswith("0.10.") else CPU_FLAGS
+
+
 def configure() -> None:
     """Add the CPU flags to ``XLA_FLAGS`` unless a CUDA plugin is installed (call before jax)."""
-    os.environ.setdefault("JAX_CPU_ENABLE_ASYNC_DISPATCH", "false")
-    if has_cuda_plugin() or CPU_FLAGS in os.environ.get("XLA_FLAGS", ""):
+    flags = cpu_flags()
+    if has_cuda_plugin() or flags in os.environ.get("XLA_FLAGS", ""):
         return
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {CPU_FLAGS}".strip()
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip()

@@ -27,7 +27,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+from amppi import xla_flags  # noqa: E402
+
+xla_flags.configure()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -29,6 +29,7 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -44,7 +45,8 @@ import numpy as np  # noqa: E402
 from amppi import envs, sharding  # noqa: E402
 from amppi.loop import EvalConfig, RunResult, decode, make_run  # noqa: E402
 from amppi.optim import registry as optim  # noqa: E402
-from experiments import executors, plots, results  # noqa: E402
+from experiments import executors, plots, results, watchdog  # noqa: E402
+from experiments.watchdog import StallWatchdog  # noqa: E402
 
 __all__ = ["SweepConfig", "main", "parse_args", "run_sweep"]
 
@@ -68,6 +70,7 @@ class SweepConfig:
     progress: bool = True
     executor: str = "local"
     address: str | None = None
+    stall_timeout: float = 900.0
 
     def __post_init__(self) -> None:
         for name, valid in (("systems", envs.NAMES), ("methods", optim.NAMES)):
@@ -94,6 +97,8 @@ class SweepConfig:
                 raise ValueError(
                     f"--{name.replace('_', '-')} must be an integer >= 1, got {value!r}"
                 )
+        if not (isinstance(self.stall_timeout, int | float) and self.stall_timeout >= 0):
+            raise ValueError(f"--stall-timeout must be >= 0 seconds, got {self.stall_timeout!r}")
         if ".." in Path(self.out).parts:
             raise ValueError(f"--out must not contain '..' components, got {self.out!r}")
         if self.executor not in executors.NAMES:
@@ -219,6 +224,15 @@ def parse_args(argv: list[str] | None = None) -> SweepConfig:
         "Ray cluster (default: %(default)s)",
     )
     parser.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=defaults.stall_timeout,
+        metavar="SECONDS",
+        help="restart the sweep (it resumes) when no iteration has finished for this long, or "
+        "for 10x the longest iteration so far if that is longer: jaxlib's CPU runtime can hang "
+        "in a long scan; 0 never restarts (default: %(default)s)",
+    )
+    parser.add_argument(
         "--address",
         default=None,
         help="the Ray cluster for --executor ray: HOST:PORT, ray://HOST:10001, 'auto' (the "
@@ -286,6 +300,8 @@ class _Progress:
         self.bar = tqdm(total=total, desc=label, disable=not enabled, file=sys.stderr)
         self.restart()
 
+    watchdog: StallWatchdog | None = None
+
     def restart(self) -> None:
         """Start the clock (after compilation) and the bar from zero."""
         self.finished[:] = np.nan
@@ -293,6 +309,8 @@ class _Progress:
         self.start = time.perf_counter()
 
     def __call__(self, t) -> None:
+        if self.watchdog is not None:
+            self.watchdog.beat()
         now = time.perf_counter() - self.start
         for index in np.atleast_1d(np.asarray(t)):
             if np.isnan(self.finished[index]):
@@ -376,8 +394,17 @@ def plan_groups(config: SweepConfig, out_dir: Path, grouping: str = "system") ->
     return groups
 
 
-def run_group(config: SweepConfig, group: Group, out_dir: Path) -> dict:
-    """Compute one group and write its cells; returns its timing for the manifest."""
+def run_group(
+    config: SweepConfig,
+    group: Group,
+    out_dir: Path,
+    on_stall: Callable[[float], None] | None = None,
+) -> dict:
+    """Compute one group and write its cells; returns its timing for the manifest.
+
+    With ``on_stall``, a :class:`~experiments.watchdog.StallWatchdog` calls it when no
+    iteration finishes for ``config.stall_timeout`` seconds (or 10x the longest).
+    """
     task = envs.make(group.system)
     optimisers = [
         optim.make(m, task.space.ndim, config.iterations, **config.method_options(m))
@@ -393,8 +420,13 @@ def run_group(config: SweepConfig, group: Group, out_dir: Path) -> dict:
     compiled = jax.jit(sharding.sharded_vmap(run, mesh)).lower(keys).compile()
     compile_s = time.perf_counter() - start
     progress.restart()
+    guard = None
+    if on_stall is not None and config.stall_timeout > 0:
+        guard = progress.watchdog = StallWatchdog(config.stall_timeout, on_stall).start()
     result = jax.block_until_ready(compiled(keys))
     run_s = time.perf_counter() - progress.start
+    if guard is not None:
+        guard.stop()
     progress.close()
     for m, method in enumerate(group.methods):
         for s, seed in enumerate(group.seeds):
@@ -410,8 +442,12 @@ def run_group(config: SweepConfig, group: Group, out_dir: Path) -> dict:
     }
 
 
-def run_sweep(config: SweepConfig) -> list[dict]:
-    """Run (or resume) the sweep and write results, manifest, Figure 3 and Table 2."""
+def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = None) -> list[dict]:
+    """Run (or resume) the sweep and write results, manifest, Figure 3 and Table 2.
+
+    ``on_stall(idle_seconds)`` is called if a local group's run stops making progress
+    (``python -m experiments.sweep`` restarts itself; see :mod:`experiments.watchdog`).
+    """
     out_dir = Path(config.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     results.remove_stale_temporaries(out_dir)
@@ -428,7 +464,12 @@ def run_sweep(config: SweepConfig) -> list[dict]:
     worker_config = (
         config if config.executor == "local" else dataclasses.replace(config, progress=False)
     )
-    work = functools.partial(run_group, worker_config, out_dir=out_dir.resolve())
+    work = functools.partial(
+        run_group,
+        worker_config,
+        out_dir=out_dir.resolve(),
+        on_stall=on_stall if config.executor == "local" else None,
+    )
     for timing in executors.run(config.executor, work, groups, config.address, config.progress):
         timings.setdefault(timing["system"], []).append(timing)
     rows = results.merge_cells(out_dir, cells, config.iterations)
@@ -447,6 +488,7 @@ def run_sweep(config: SweepConfig) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
     config = parse_args(argv)
     jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_CACHE_DIR", ".jax_cache"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
@@ -454,7 +496,7 @@ def main(argv: list[str] | None = None) -> None:
         f"device: {jax.default_backend()} {[d.device_kind for d in jax.devices()]}", file=sys.stderr
     )
     try:
-        run_sweep(config)
+        run_sweep(config, on_stall=functools.partial(watchdog.restart_sweep, argv))
     except results.ResultsError as error:
         sys.exit(f"error: {error}")
     print(f"results, figure3.png and table2.md in {config.out}", file=sys.stderr)

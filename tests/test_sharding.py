@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from amppi import sharding
+from amppi import sharding, xla_flags
 from amppi.control import MPPIConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,7 +25,7 @@ def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("sharding") / "runs.npz"
     env = {
         **os.environ,
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=4 --xla_cpu_use_fusion_emitters=false",
+        "XLA_FLAGS": f"--xla_force_host_platform_device_count=4 {xla_flags.cpu_flags()}",
         "PYTHONPATH": str(ROOT),
     }
     subprocess.run(

@@ -7,8 +7,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 
 SCRIPT = """
-import os
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+from amppi import xla_flags
+xla_flags.configure()
 import jax, numpy as np
 from amppi.envs import make
 from amppi.loop import EvalConfig, decode, make_evaluate

@@ -1,5 +1,7 @@
 """SIGKILL a sweep at three moments; the rerun loses no cell, duplicates none, leaves no temp files.
 
+A run that stalls restarts itself through the watchdog and ends with the same rows.
+
 Faults are injected from outside the package: a driver process patches a function so
 that it kills its own process with SIGKILL at a chosen moment, then runs the sweep.
 """
@@ -46,14 +48,23 @@ DRIVER = textwrap.dedent(
                 die()  # the temporary file is written and fsynced, the rename never happens
             real_replace(src, dst)
         results.os.replace = replace
+    elif moment == "stall":  # the compiled run hangs in iteration 1, as jaxlib's CPU runtime can
+        import time
+        import numpy as np
+        progress = sweep._Progress.__call__
+        def stuck(self, t):
+            if 1 in np.atleast_1d(np.asarray(t)):
+                time.sleep(600)
+            progress(self, t)
+        sweep._Progress.__call__ = stuck
     sweep.main(argv)
     """
 )
 
 
-def run_driver(moment: str, out: Path) -> subprocess.CompletedProcess:
+def run_driver(moment: str, out: Path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-c", DRIVER, moment, *ARGS, "--out", str(out)],
+        [sys.executable, "-c", DRIVER, moment, *ARGS, *extra, "--out", str(out)],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -92,3 +103,12 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(moment, tmp_path, refe
     keys = [(r["method"], r["seed"], r["iteration"]) for r in rows_without_time(tmp_path)]
     assert len(keys) == len(set(keys)) == 4 * 3
     assert json.loads((tmp_path / "manifest.json").read_text())["config"]["seeds"] == 4
+
+
+def test_a_stalled_run_restarts_itself_and_resumes(tmp_path, reference):
+    """The watchdog replaces the stuck process by a fresh sweep (no patch there: it runs)."""
+    done = run_driver("stall", tmp_path, "--stall-timeout", "3")
+    assert done.returncode == 0, done.stderr
+    assert "the compiled run is stuck" in done.stderr
+    assert "restarting the sweep (1 of 3)" in done.stderr
+    assert rows_without_time(tmp_path) == reference
