@@ -12,13 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from amppi.control import MPPIConfig, MPPIParams, mppi
+from amppi.control import Controller, MPPIConfig, MPPIParams, mppi
 from amppi.distributions import GammaParams
 from amppi.envs.base import Task
 from amppi.optim.base import Optimiser
@@ -28,6 +28,7 @@ __all__ = [
     "EvalMetrics",
     "RunResult",
     "decode",
+    "make_controller",
     "make_evaluate",
     "make_run",
 ]
@@ -77,6 +78,25 @@ def decode(task: Task, x: Float[Array, " d"]) -> tuple[MPPIParams, GammaParams]:
     return MPPIParams(temperature, noise_std), GammaParams(mean, std)
 
 
+def make_controller(
+    task: Task, num_samples: int | None = None, horizon: int | None = None, **options: Any
+) -> Controller:
+    """MPPI for ``task``: its dynamics, cost ``-reward`` and action bounds.
+
+    ``num_samples`` (K) and ``horizon`` (T) default to Table 1's; ``options`` are further
+    :class:`~amppi.control.MPPIConfig` fields (``rollout_sharding``).
+    """
+    config = MPPIConfig(
+        num_samples or task.num_samples,
+        horizon or task.horizon,
+        task.action_low,
+        task.action_high,
+        **options,
+    )
+    env = task.env
+    return mppi(env.step, lambda s, a, theta: -env.reward(s, a, theta), config)
+
+
 def make_evaluate(
     task: Task, config: EvalConfig = EvalConfig()
 ) -> Callable[[Array, MPPIParams, GammaParams], tuple[Float[Array, ""], EvalMetrics]]:
@@ -90,11 +110,7 @@ def make_evaluate(
     episode_length = config.episode_length or task.episode_length
     env = task.env
     true_theta = jnp.asarray(task.true_theta)
-    controller = mppi(
-        env.step,
-        lambda s, a, theta: -env.reward(s, a, theta),
-        MPPIConfig(num_samples, horizon, task.action_low, task.action_high),
-    )
+    controller = make_controller(task, num_samples, horizon)
 
     def episode(key: Array, params: MPPIParams, psi: GammaParams):
         reset_key, plan_key, steps_key = jax.random.split(key, 3)

@@ -46,10 +46,11 @@ import mujoco  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from amppi import envs  # noqa: E402
-from amppi.control import MPPIConfig, MPPIParams, mppi  # noqa: E402
+from amppi.control import MPPIParams  # noqa: E402
 from amppi.distributions import GammaParams, sample_theta  # noqa: E402
 from amppi.envs import mjx_common  # noqa: E402
 from amppi.envs.base import Task  # noqa: E402
+from amppi.loop import make_controller  # noqa: E402
 
 PANDA_SAMPLES, PANDA_HORIZON, PANDA_TARGET_HZ = 500, 30, 125.0
 RATIO_TARGET = 0.9
@@ -89,16 +90,6 @@ def mid_params(task: Task) -> tuple[MPPIParams, GammaParams]:
         noise = math.sqrt(task.noise_std_range[0] * task.noise_std_range[1])
     std = [math.sqrt(lo * hi) for lo, hi in task.theta_std_ranges]
     return MPPIParams.create(temperature, noise), GammaParams.create(task.true_theta, std)
-
-
-def controller(task: Task, samples: int, horizon: int):
-    config = MPPIConfig(
-        num_samples=samples,
-        horizon=horizon,
-        action_low=task.action_low,
-        action_high=task.action_high,
-    )
-    return mppi(task.env.step, lambda s, a, th: -task.env.reward(s, a, th), config)
 
 
 def start_state(task: Task) -> tuple[object, float]:
@@ -167,7 +158,7 @@ def mppi_rate(task: Task, state, samples: int, horizon: int, repeats: int) -> fl
 
 def mppi_seconds(task: Task, state, samples: int, horizon: int, repeats: int) -> float:
     """Median seconds of one jitted MPPI ``ctrl.step`` with K = ``samples``, T = ``horizon``."""
-    ctrl = controller(task, samples, horizon)
+    ctrl = make_controller(task, samples, horizon)
     params, psi = mid_params(task)
     step = jax.jit(ctrl.step)
     args = (jax.random.key(2), ctrl.init(jax.random.key(0)), state, params, psi)
@@ -187,7 +178,7 @@ def bench_system(system: str, batches: Sequence[int], repeats: int, log: Callabl
     mj_model, substeps = physics(system)
     state, step_compile_s = start_state(task)
     horizon = task.horizon
-    ctrl = controller(task, min(batches), horizon)
+    ctrl = make_controller(task, min(batches), horizon)
     params, psi = mid_params(task)
     args = (jax.random.key(0), ctrl.init(jax.random.key(0)), state, params, psi)
     start = time.perf_counter()

@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from amppi.control import MPPIConfig, MPPIParams, mppi
+from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import fetch_reach, make, mjx_common
+from amppi.loop import make_controller
 from tests.envs.rollouts import batched_rollouts
 
 STEPS = 50
@@ -155,13 +156,7 @@ def test_mppi_with_the_true_damping_drives_gym_physics_to_the_goal():
     So the plan model lacks the weld's Jdot*v term that the system has.
     """
     task = make("fetch_reach")
-    config = MPPIConfig(
-        num_samples=task.num_samples,
-        horizon=task.horizon,
-        action_low=task.action_low,
-        action_high=task.action_high,
-    )
-    ctrl = mppi(task.env.step, lambda s, a, th: -task.env.reward(s, a, th), config)
+    ctrl = make_controller(task)
     step = jax.jit(jax.vmap(ctrl.step, in_axes=(0, 0, 0, None, None)))
     params = MPPIParams(jnp.asarray(0.02), jnp.asarray(0.4))
     psi = GammaParams(jnp.array([1.0]), jnp.array([0.01]))

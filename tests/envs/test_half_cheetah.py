@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from amppi.control import MPPIConfig, MPPIParams, mppi
+from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import half_cheetah, make, mjx_common
+from amppi.loop import make_controller
 from tests.envs.rollouts import batched_rollouts
 
 PARITY_STEPS = 50
@@ -156,13 +157,7 @@ def c_data(model, state):
 def test_mppi_with_the_true_mass_drives_gym_physics_forward(start):
     """MPPI plans with the MJX model; the system is gymnasium's physics in C MuJoCo."""
     task = make("half_cheetah")
-    config = MPPIConfig(
-        num_samples=task.num_samples,
-        horizon=task.horizon,
-        action_low=task.action_low,
-        action_high=task.action_high,
-    )
-    ctrl = mppi(task.env.step, lambda s, a, th: -task.env.reward(s, a, th), config)
+    ctrl = make_controller(task)
     step = jax.jit(ctrl.step)
     params = MPPIParams(jnp.asarray(0.1), jnp.asarray(0.5))
     psi = GammaParams(jnp.array([1.0]), jnp.array([0.01]))

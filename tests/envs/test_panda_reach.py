@@ -5,7 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from amppi.control import MPPIConfig, MPPIParams, mppi
+from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import make
 from amppi.envs.panda_kinematics import (
@@ -21,6 +21,7 @@ from amppi.envs.panda_reach import (
     box_signed_distance,
     make_reach,
 )
+from amppi.loop import make_controller
 
 TRUE_THETA = jnp.array([0.3, 0.1, 0.6])
 CONFIG = PandaReachConfig()
@@ -178,10 +179,7 @@ def test_mppi_reaches_the_target_without_touching_the_box(reach):
     """K = 128, T = 30, 250 steps (5 s) with the true box, two seeds."""
     task = make("panda_reach")
     env = reach.env
-    config = MPPIConfig(
-        num_samples=128, horizon=30, action_low=task.action_low, action_high=task.action_high
-    )
-    ctrl = mppi(env.step, lambda s, a, th: -env.reward(s, a, th), config)
+    ctrl = make_controller(task, num_samples=128, horizon=30)
     params = MPPIParams(jnp.asarray(0.1), jnp.asarray(task.noise_std))
     psi = GammaParams(TRUE_THETA, jnp.full(3, 1e-3))
 
