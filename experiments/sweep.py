@@ -46,7 +46,6 @@ from amppi import envs, sharding  # noqa: E402
 from amppi.loop import EvalConfig, RunResult, decode, make_run  # noqa: E402
 from amppi.optim import registry as optim  # noqa: E402
 from experiments import executors, plots, results, watchdog  # noqa: E402
-from experiments.watchdog import StallWatchdog  # noqa: E402
 
 __all__ = ["SweepConfig", "main", "parse_args", "run_sweep"]
 
@@ -300,7 +299,7 @@ class _Progress:
         self.bar = tqdm(total=total, desc=label, disable=not enabled, file=sys.stderr)
         self.restart()
 
-    watchdog: StallWatchdog | None = None
+    guard: watchdog.StallWatchdog | None = None  # beaten on every finished iteration
 
     def restart(self) -> None:
         """Start the clock (after compilation) and the bar from zero."""
@@ -309,8 +308,8 @@ class _Progress:
         self.start = time.perf_counter()
 
     def __call__(self, t) -> None:
-        if self.watchdog is not None:
-            self.watchdog.beat()
+        if self.guard is not None:
+            self.guard.beat()
         now = time.perf_counter() - self.start
         for index in np.atleast_1d(np.asarray(t)):
             if np.isnan(self.finished[index]):
@@ -420,13 +419,14 @@ def run_group(
     compiled = jax.jit(sharding.sharded_vmap(run, mesh)).lower(keys).compile()
     compile_s = time.perf_counter() - start
     progress.restart()
-    guard = None
     if on_stall is not None and config.stall_timeout > 0:
-        guard = progress.watchdog = StallWatchdog(config.stall_timeout, on_stall).start()
-    result = jax.block_until_ready(compiled(keys))
+        progress.guard = watchdog.StallWatchdog(config.stall_timeout, on_stall).start()
+    try:
+        result = jax.block_until_ready(compiled(keys))
+    finally:
+        if progress.guard is not None:
+            progress.guard.stop()
     run_s = time.perf_counter() - progress.start
-    if guard is not None:
-        guard.stop()
     progress.close()
     for m, method in enumerate(group.methods):
         for s, seed in enumerate(group.seeds):

@@ -77,7 +77,8 @@ def restart_sweep(argv: Sequence[str], idle_s: float) -> None:
     restarts = int(os.environ.get(RESTARTS_ENV, "0"))
     print(
         f"\nno iteration finished in {idle_s:.0f} s: the compiled run is stuck "
-        f"(see experiments/watchdog.py); ",
+        f"(see experiments/watchdog.py; if its iterations are only slow, pass a larger "
+        f"--stall-timeout, or 0); ",
         end="",
         file=sys.stderr,
     )
