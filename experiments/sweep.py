@@ -227,9 +227,9 @@ def parse_args(argv: list[str] | None = None) -> SweepConfig:
         type=float,
         default=defaults.stall_timeout,
         metavar="SECONDS",
-        help="restart the sweep (it resumes) when no iteration has finished for this long, or "
-        "for 10x the longest iteration so far if that is longer: jaxlib's CPU runtime can hang "
-        "in a long scan; 0 never restarts (default: %(default)s)",
+        help="restart the sweep (it resumes) when no iteration has finished for this long (or "
+        "10x the longest iteration so far) while the process sat idle: jaxlib's CPU runtime "
+        "can hang in a long scan; 0 never restarts (default: %(default)s)",
     )
     parser.add_argument(
         "--address",

@@ -7,7 +7,8 @@ random iteration, with every XLA thread idle on a futex (gdb; a lost wake-up ins
 single-threaded Eigen avoided it. A hung XLA call cannot be cancelled, but a sweep
 resumes from its finished cells and a group's rows depend only on its seeds, so the
 remedy is to start the process again: :class:`StallWatchdog` notices that no
-iteration has finished for too long and :func:`restart_sweep` replaces the process
+iteration has finished for too long while the process sat idle, and
+:func:`restart_sweep` replaces the process
 with a fresh ``python -m experiments.sweep`` on the same arguments.
 """
 
@@ -26,10 +27,13 @@ MAX_RESTARTS = 3
 
 
 class StallWatchdog:
-    """Calls ``on_stall(seconds)`` once if no :meth:`beat` comes for too long.
+    """Calls ``on_stall(seconds)`` once if no :meth:`beat` comes for too long, idly.
 
     Too long is ``max(timeout_s, 10 x the longest gap between beats so far)``, so a
-    system whose iterations take minutes is not mistaken for a hung one.
+    system whose iterations take minutes is not mistaken for a hung one. Idly: the
+    process used less than a tenth of that wall time in CPU time (the hang leaves every
+    thread asleep), so a slow CPU run that is computing is never restarted. A GPU run
+    waits with little CPU time, so there the wall-time limit alone decides.
     """
 
     def __init__(
@@ -37,14 +41,17 @@ class StallWatchdog:
         timeout_s: float,
         on_stall: Callable[[float], None],
         clock: Callable[[], float] = time.monotonic,
+        cpu_clock: Callable[[], float] = time.process_time,
     ):
         if not timeout_s > 0:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s!r}")
         self.timeout_s = timeout_s
         self.on_stall = on_stall
         self.clock = clock
+        self.cpu_clock = cpu_clock
         self.longest_gap = 0.0
         self.last = clock()
+        self.last_cpu = cpu_clock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
 
@@ -54,10 +61,16 @@ class StallWatchdog:
     def beat(self) -> None:
         now = self.clock()
         self.longest_gap = max(self.longest_gap, now - self.last)
-        self.last = now
+        self.last, self.last_cpu = now, self.cpu_clock()
+
+    def stalled(self) -> float | None:
+        """The idle wall seconds if the run counts as stuck now, else ``None``."""
+        idle = self.clock() - self.last
+        busy = self.cpu_clock() - self.last_cpu
+        return idle if idle > self.limit() and busy < 0.1 * idle else None
 
     def start(self) -> StallWatchdog:
-        self.last = self.clock()
+        self.last, self.last_cpu = self.clock(), self.cpu_clock()
         self._thread.start()
         return self
 
@@ -66,8 +79,8 @@ class StallWatchdog:
 
     def _watch(self) -> None:
         while not self._stop.wait(min(1.0, self.timeout_s / 10)):
-            idle = self.clock() - self.last
-            if idle > self.limit():
+            idle = self.stalled()
+            if idle is not None:
                 self.on_stall(idle)
                 return
 

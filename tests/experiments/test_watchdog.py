@@ -37,3 +37,17 @@ def test_the_limit_grows_with_the_longest_iteration():
 def test_a_non_positive_timeout_is_rejected(timeout):
     with pytest.raises(ValueError, match="timeout_s must be > 0"):
         StallWatchdog(timeout, lambda idle: None)
+
+
+def test_a_slow_run_that_computes_is_not_a_stall():
+    now, cpu = [0.0], [0.0]
+    dog = StallWatchdog(5.0, lambda idle: None, clock=lambda: now[0], cpu_clock=lambda: cpu[0])
+    now[0], cpu[0] = 60.0, 55.0  # a minute without an iteration, the CPU busy all along
+    assert dog.stalled() is None
+    now[0] = 120.0  # a minute more, the CPU asleep: 55 s of CPU in 120 s is still busy
+    assert dog.stalled() is None
+    dog.beat()
+    now[0] = 1300.0  # then 1180 s without an iteration or CPU time: stuck
+    assert dog.limit() == 1200.0 and dog.stalled() is None
+    now[0] = 1400.0
+    assert dog.stalled() == 1280.0
