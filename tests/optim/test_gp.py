@@ -6,22 +6,11 @@ import numpy as np
 import pytest
 
 from amppi.optim import gp
-from amppi.optim.base import Observations
+from tests.optim.conftest import observations
 
 # Small search settings: the tests check behaviour, not the paper's budgets.
 SMALL = dict(fit_restarts=2, fit_steps=30, acq_samples=64, acq_restarts=3, acq_steps=20)
 CAPACITY = 12
-
-
-def _observations(x, g, capacity=CAPACITY):
-    """A buffer holding ``(x, g)`` in its first rows, as ``record`` would leave it."""
-    x, g = np.asarray(x, np.float32), np.asarray(g, np.float32)
-    pad = capacity - len(g)
-    return Observations(
-        x=jnp.asarray(np.pad(x, ((0, pad), (0, 0)))),
-        g=jnp.asarray(np.pad(g, (0, pad), constant_values=-np.inf)),
-        count=jnp.asarray(len(g), jnp.int32),
-    )
 
 
 def _reference(x, y, x_star, lengthscale, signal_var, noise_var):
@@ -45,7 +34,7 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
     x = rng.uniform(size=(9, 1))
     g = np.sin(6 * x[:, 0])
     g[4] = np.nan  # a failed evaluation; rows 9-11 are unused
-    obs = _observations(x, g)
+    obs = observations(x, g, CAPACITY)
     lengthscale, signal_var, noise_var = np.array([0.2]), 1.3, 0.01
 
     y, mask = gp.standardise(obs)
@@ -88,7 +77,7 @@ def test_marginal_likelihood_fit_improves_on_the_start():
     rng = np.random.default_rng(1)
     x = rng.uniform(size=(CAPACITY, 2))
     g = np.sin(8 * x[:, 0]) * x[:, 1] + 0.05 * rng.normal(size=CAPACITY)
-    y, mask = gp.standardise(_observations(x, g))
+    y, mask = gp.standardise(observations(x, g, CAPACITY))
     start = jnp.zeros(4)
 
     @jax.jit
@@ -107,7 +96,7 @@ def test_heteroscedastic_noise_grows_where_the_data_are_noisier():
     x = rng.uniform(size=(n, 1))
     noise_std = 0.02 + 0.5 * x[:, 0]
     g = np.sin(6 * x[:, 0]) + noise_std * rng.normal(size=n)
-    y, mask = gp.standardise(_observations(x, g, capacity=n))
+    y, mask = gp.standardise(observations(x, g, n))
 
     @jax.jit
     def fitted_noise(key, x, y, mask):
@@ -128,7 +117,7 @@ def homo_ask():
 def test_ask_maximises_ucb(homo_ask):
     x = np.array([[0.05], [0.2], [0.35], [0.5], [0.65], [0.8], [0.95]])
     g = -((x[:, 0] - 0.3) ** 2)
-    obs = _observations(x, g)
+    obs = observations(x, g, CAPACITY)
     state = gp.GPState(obs=obs, hyper=jnp.zeros(3))
     point, state = homo_ask(jax.random.key(0), state)
     assert point.shape == (1,) and 0.0 <= float(point[0]) <= 1.0
@@ -149,14 +138,14 @@ def test_ask_maximises_ucb(homo_ask):
 def test_ask_tolerates_failed_points_and_starts_random(homo_ask):
     x = np.array([[0.1], [0.4], [0.6], [0.9], [0.5]])
     g = np.array([1.0, np.nan, 2.0, np.inf, -np.inf])
-    state = gp.GPState(obs=_observations(x, g), hyper=jnp.zeros(3))
+    state = gp.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(3))
     point, new_state = homo_ask(jax.random.key(1), state)
     # Two valid points < num_initial = 3: a uniform point, state unchanged.
     assert 0.0 <= float(point[0]) <= 1.0
     np.testing.assert_array_equal(new_state.hyper, state.hyper)
 
     g = np.array([1.0, np.nan, 2.0, np.inf, 0.5])
-    state = gp.GPState(obs=_observations(x, g), hyper=jnp.zeros(3))
+    state = gp.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(3))
     point, new_state = homo_ask(jax.random.key(2), state)
     assert 0.0 <= float(point[0]) <= 1.0
     assert bool(jnp.all(jnp.isfinite(new_state.hyper)))
@@ -168,7 +157,7 @@ def test_hetero_ask_returns_a_point_of_the_cube():
     x = rng.uniform(size=(8, 2))
     g = -np.sum((x - 0.5) ** 2, axis=1)
     g[2] = np.nan
-    state = gp.GPState(obs=_observations(x, g), hyper=jnp.zeros(4))
+    state = gp.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(4))
     point, state = jax.jit(opt.ask)(jax.random.key(0), state)
     assert point.shape == (2,)
     assert bool(jnp.all((point >= 0) & (point <= 1)))

@@ -17,18 +17,7 @@ from amppi.optim.tpe import (
     split,
     truncated_normal_log_pdf,
 )
-
-
-def _observations(x, g, capacity):
-    """A buffer holding ``(x, g)`` in its first rows, as ``record`` would leave it."""
-    x, g = np.asarray(x, np.float32), np.asarray(g, np.float32)
-    pad = capacity - len(g)
-    return Observations(
-        x=jnp.asarray(np.pad(x, ((0, pad), (0, 0)))),
-        g=jnp.asarray(np.pad(g, (0, pad), constant_values=-np.inf)),
-        count=jnp.asarray(len(g), jnp.int32),
-    )
-
+from tests.optim.conftest import observations
 
 # One optimiser for the ask tests, so that they share a compilation.
 _CAPACITY = 40
@@ -89,7 +78,7 @@ def test_sample_parzen_follows_the_estimator():
 
 def test_split_takes_the_best_quantile_of_valid_points():
     g = [3.0, np.nan, 1.0, 5.0, -np.inf, 2.0, 4.0]
-    obs = _observations(np.zeros((7, 1)), g, capacity=9)
+    obs = observations(np.zeros((7, 1)), g, 9)
     good, bad = jax.jit(split, static_argnums=1)(obs, 0.5)
     # Five valid values; ceil(2.5) = 3 good ones: 5, 4, 3.
     np.testing.assert_array_equal(good, [1, 0, 0, 1, 0, 0, 1, 0, 0])
@@ -100,7 +89,7 @@ def test_ask_lands_near_the_good_points():
     rng = np.random.default_rng(0)
     x = rng.uniform(size=(30, 1))
     g = -np.abs(x[:, 0] - 0.8)
-    state = _observations(x, g, capacity=_CAPACITY)
+    state = observations(x, g, _CAPACITY)
     points = np.array([_ASK(jax.random.key(i), state)[0][0] for i in range(20)])
     assert np.all((points >= 0) & (points <= 1))
     # The good half is the 15 points nearest 0.8; asks concentrate around them.
@@ -110,7 +99,7 @@ def test_ask_lands_near_the_good_points():
 def test_failed_points_leave_asks_finite_and_in_the_cube():
     x = np.array([[0.1], [0.2], [0.9], [0.8], [0.5], [0.3], [0.7], [0.6]])
     g = np.array([np.nan, np.inf, 1.0, 0.9, -np.inf, 0.1, 0.5, 0.4])
-    obs = _observations(x, g, capacity=_CAPACITY)
+    obs = observations(x, g, _CAPACITY)
     point, state = _ASK(jax.random.key(0), obs)
     assert bool(jnp.isfinite(point).all()) and 0 <= float(point[0]) <= 1
     assert isinstance(state, Observations)
