@@ -5,11 +5,18 @@ in about half of the 50-iteration, 7-method pendulum sweeps on the 2-core VM, at
 random iteration, with every XLA thread idle on a futex (gdb; a lost wake-up inside
 ``CpuPjRtRawLoadedExecutable::Execute``). Neither synchronous dispatch nor
 single-threaded Eigen avoided it. A hung XLA call cannot be cancelled, but a sweep
-resumes from its finished cells and a group's rows depend only on its seeds, so the
-remedy is to start the process again: :class:`StallWatchdog` notices that no
-iteration has finished for too long while the process sat idle, and
-:func:`restart_sweep` replaces the process
-with a fresh ``python -m experiments.sweep`` on the same arguments.
+resumes from its finished work, so the remedy is to start the process again:
+:class:`StallWatchdog` notices that no iteration has finished for too long while the
+computation sat idle, and :func:`restart_sweep` replaces the process with a fresh
+``python -m experiments.sweep`` on the same arguments.
+
+What "idle" measures: the CPU time of the threads that run the computation, read per
+thread from ``/proc/self/task`` (:class:`ComputeCPUTime`): the thread that calls the
+compiled run and XLA's thread pools (TSL names their threads ``tf_<pool>``, e.g.
+``tf_XLAEigen``). The process's other threads (progress bars, Ray, the persistent
+cache's writers, a user's own threads) do not count, so a hung run is restarted even
+while they keep spending CPU. Where ``/proc`` cannot be read (macOS), the whole
+process's CPU time stands in.
 """
 
 from __future__ import annotations
@@ -19,11 +26,47 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
-__all__ = ["RESTARTS_ENV", "MAX_RESTARTS", "StallWatchdog", "restart_sweep"]
+__all__ = ["MAX_RESTARTS", "RESTARTS_ENV", "ComputeCPUTime", "StallWatchdog", "restart_sweep"]
 
 RESTARTS_ENV = "AMPPI_SWEEP_RESTARTS"
 MAX_RESTARTS = 3
+XLA_THREAD_PREFIX = "tf_"  # TSL thread pools name their threads tf_<pool name>
+
+
+class ComputeCPUTime:
+    """CPU seconds spent so far by the computing threads of this process.
+
+    Those are the thread ``caller`` (a native thread id; the one that will block in
+    the compiled call) and every thread whose name starts with ``tf_`` (XLA's pools).
+
+    Args:
+        caller: native id of the calling thread (default: the thread that builds this).
+        tasks: the per-thread folder (``/proc/self/task``; a test passes its own).
+    """
+
+    def __init__(self, caller: int | None = None, tasks: Path = Path("/proc/self/task")):
+        self.caller = threading.get_native_id() if caller is None else caller
+        self.tasks = tasks
+        self.ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+    def __call__(self) -> float:
+        try:
+            threads = list(self.tasks.iterdir())
+        except OSError:
+            return time.process_time()
+        total = 0
+        for thread in threads:
+            try:
+                if thread.name != str(self.caller):
+                    if not (thread / "comm").read_text().startswith(XLA_THREAD_PREFIX):
+                        continue
+                fields = (thread / "stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue  # the thread ended while we read it
+            total += int(fields[11]) + int(fields[12])  # utime, stime (proc(5) fields 14, 15)
+        return total / self.ticks
 
 
 class StallWatchdog:
@@ -31,9 +74,19 @@ class StallWatchdog:
 
     Too long is ``max(timeout_s, 10 x the longest gap between beats so far)``, so a
     system whose iterations take minutes is not mistaken for a hung one. Idly: the
-    process used less than a tenth of that wall time in CPU time (the hang leaves every
-    thread asleep), so a slow CPU run that is computing is never restarted. A GPU run
-    waits with little CPU time, so there the wall-time limit alone decides.
+    computing threads used less than a tenth of that wall time in CPU time (the hang
+    leaves every one asleep), so a slow CPU run that is computing is never restarted.
+    A GPU run waits with little CPU time, so there the wall-time limit alone decides.
+
+    The decision is :meth:`stalled` and :meth:`poll`, both pure in the two injected
+    clocks; :meth:`start` only runs :meth:`poll` on a background thread once a second.
+
+    Args:
+        timeout_s: the least wall time without a beat that counts as a stall.
+        on_stall: called with the idle wall seconds, at most once.
+        clock: wall time in seconds (monotonic).
+        cpu_clock: CPU seconds of the computation (default :class:`ComputeCPUTime`
+            of the thread that builds the watchdog).
     """
 
     def __init__(
@@ -41,17 +94,18 @@ class StallWatchdog:
         timeout_s: float,
         on_stall: Callable[[float], None],
         clock: Callable[[], float] = time.monotonic,
-        cpu_clock: Callable[[], float] = time.process_time,
+        cpu_clock: Callable[[], float] | None = None,
     ):
         if not timeout_s > 0:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s!r}")
         self.timeout_s = timeout_s
         self.on_stall = on_stall
         self.clock = clock
-        self.cpu_clock = cpu_clock
+        self.cpu_clock = ComputeCPUTime() if cpu_clock is None else cpu_clock
         self.longest_gap = 0.0
         self.last = clock()
-        self.last_cpu = cpu_clock()
+        self.last_cpu = self.cpu_clock()
+        self.fired = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
 
@@ -69,6 +123,17 @@ class StallWatchdog:
         busy = self.cpu_clock() - self.last_cpu
         return idle if idle > self.limit() and busy < 0.1 * idle else None
 
+    def poll(self) -> bool:
+        """Call ``on_stall`` if the run is stuck and it has not been called yet."""
+        if self.fired:
+            return False
+        idle = self.stalled()
+        if idle is None:
+            return False
+        self.fired = True
+        self.on_stall(idle)
+        return True
+
     def start(self) -> StallWatchdog:
         self.last, self.last_cpu = self.clock(), self.cpu_clock()
         self._thread.start()
@@ -78,11 +143,8 @@ class StallWatchdog:
         self._stop.set()
 
     def _watch(self) -> None:
-        while not self._stop.wait(min(1.0, self.timeout_s / 10)):
-            idle = self.stalled()
-            if idle is not None:
-                self.on_stall(idle)
-                return
+        while not self._stop.wait(min(1.0, self.timeout_s / 10)) and not self.poll():
+            pass
 
 
 def restart_sweep(argv: Sequence[str], idle_s: float) -> None:

@@ -1,34 +1,51 @@
+"""The stall watchdog's rule on injected clocks; its CPU source on this process's threads."""
+
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
-from experiments.watchdog import StallWatchdog
+from experiments.watchdog import ComputeCPUTime, StallWatchdog
 
 
-def test_a_stall_is_reported_once_and_beats_keep_it_quiet():
-    stalls = []
-    fired = threading.Event()
-    dog = StallWatchdog(0.3, lambda idle: (stalls.append(idle), fired.set())).start()
-    for _ in range(12):  # 0.6 s of beats every 0.05 s
-        time.sleep(0.05)
+class Clocks:
+    """A wall clock and a CPU clock that a test moves by hand."""
+
+    def __init__(self):
+        self.wall, self.cpu = 0.0, 0.0
+
+    def watchdog(self, timeout_s: float, on_stall=lambda idle: None) -> StallWatchdog:
+        return StallWatchdog(
+            timeout_s, on_stall, clock=lambda: self.wall, cpu_clock=lambda: self.cpu
+        )
+
+
+def test_beats_keep_it_quiet_and_a_stall_is_reported_once():
+    clocks, stalls = Clocks(), []
+    dog = clocks.watchdog(1.0, stalls.append)
+    for _ in range(12):  # beats every 0.05 s
+        clocks.wall += 0.05
         dog.beat()
-    assert stalls == []
-    assert fired.wait(3.0)
-    time.sleep(0.4)
-    dog.stop()
-    assert len(stalls) == 1 and stalls[0] > 0.3
+        assert not dog.poll()
+    clocks.wall += 0.8  # 0.8 s since the last beat: under the 1 s limit
+    assert not dog.poll()
+    clocks.wall += 0.4
+    assert dog.poll()
+    clocks.wall += 10.0
+    assert not dog.poll()  # once only
+    assert stalls == [pytest.approx(1.2)]
 
 
 def test_the_limit_grows_with_the_longest_iteration():
-    now = [0.0]
-    dog = StallWatchdog(5.0, lambda idle: None, clock=lambda: now[0])
+    clocks = Clocks()
+    dog = clocks.watchdog(5.0)
     assert dog.limit() == 5.0
     for t in (1.0, 2.0, 3.0):
-        now[0] = t
+        clocks.wall = t
         dog.beat()
     assert dog.limit() == 10.0  # 10 x the longest gap (1 s) beats the 5 s floor
-    now[0] = 63.0  # a 60 s iteration: slow systems are not taken for hung ones
+    clocks.wall = 63.0  # a 60 s iteration: slow systems are not taken for hung ones
     dog.beat()
     assert dog.limit() == 600.0
 
@@ -40,14 +57,78 @@ def test_a_non_positive_timeout_is_rejected(timeout):
 
 
 def test_a_slow_run_that_computes_is_not_a_stall():
-    now, cpu = [0.0], [0.0]
-    dog = StallWatchdog(5.0, lambda idle: None, clock=lambda: now[0], cpu_clock=lambda: cpu[0])
-    now[0], cpu[0] = 60.0, 55.0  # a minute without an iteration, the CPU busy all along
+    clocks = Clocks()
+    dog = clocks.watchdog(5.0)
+    clocks.wall, clocks.cpu = 60.0, 55.0  # a minute without an iteration, computing all along
     assert dog.stalled() is None
-    now[0] = 120.0  # a minute more, the CPU asleep: 55 s of CPU in 120 s is still busy
+    clocks.wall = 120.0  # a minute more asleep: 55 s of CPU in 120 s is still busy
     assert dog.stalled() is None
     dog.beat()
-    now[0] = 1300.0  # then 1180 s without an iteration or CPU time: stuck
+    clocks.wall = 1300.0  # then 1180 s without an iteration or CPU time: stuck
     assert dog.limit() == 1200.0 and dog.stalled() is None
-    now[0] = 1400.0
+    clocks.wall = 1400.0
     assert dog.stalled() == 1280.0
+
+
+def test_the_background_thread_calls_on_stall_and_stops():
+    clocks, fired = Clocks(), threading.Event()
+    dog = clocks.watchdog(0.5, lambda idle: fired.set()).start()
+    assert not fired.wait(0.2)  # the injected clock has not moved: no stall
+    clocks.wall = 1.0
+    assert fired.wait(60.0)  # polled every 0.05 s of real time; 60 s bounds a loaded machine
+    dog.stop()
+    dog._thread.join(60.0)
+    assert not dog._thread.is_alive()
+
+
+def fake_thread(tasks: Path, tid: int, name: str, utime: int, stime: int) -> None:
+    folder = tasks / str(tid)
+    folder.mkdir(parents=True)
+    (folder / "comm").write_text(name + "\n")
+    fields = ["S", *["0"] * 10, str(utime), str(stime), *["0"] * 8]  # proc(5) fields 3..
+    (folder / "stat").write_text(f"{tid} ({name}) " + " ".join(fields) + "\n")
+
+
+def test_the_cpu_time_counts_the_caller_and_xla_pools_only(tmp_path):
+    fake_thread(tmp_path, 100, "python", 300, 100)  # the caller
+    fake_thread(tmp_path, 101, "tf_XLAEigen", 50, 50)  # an XLA pool thread
+    fake_thread(tmp_path, 102, "python", 10_000, 0)  # someone else's busy thread
+    fake_thread(tmp_path, 103, "ray::IDLE", 10_000, 0)
+    clock = ComputeCPUTime(caller=100, tasks=tmp_path)
+    clock.ticks = 100
+    assert clock() == pytest.approx(5.0)
+
+
+def test_without_proc_the_process_time_stands_in(tmp_path):
+    clock = ComputeCPUTime(caller=1, tasks=tmp_path / "missing")
+    before = time.process_time()
+    assert before <= clock() <= time.process_time()
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_a_hung_run_is_stalled_while_another_thread_burns_cpu():
+    """Production's rule on real threads: the caller sleeps (as in a hung XLA call) while
+    another Python thread spends CPU; the process is busy, the computation idle."""
+    compute = ComputeCPUTime()
+    done = threading.Event()
+
+    def burn():
+        start = time.process_time()
+        deadline = time.monotonic() + 60.0  # a bound for a loaded machine, never reached idle
+        while time.process_time() - start < 0.5 and time.monotonic() < deadline:
+            sum(i * i for i in range(10_000))
+        done.set()
+
+    wall = [0.0]
+    dog = StallWatchdog(1.0, lambda idle: None, clock=lambda: wall[0], cpu_clock=compute)
+    process_before, compute_before = time.process_time(), compute()
+    burner = threading.Thread(target=burn)
+    burner.start()
+    done.wait()  # the caller blocks, spending no CPU, as in the hang
+    burner.join()
+    wall[0] = 2.0  # past the 1 s limit
+    # the process spent >= 0.5 s of CPU in 2 s: busy by the process's clock, which would
+    # never call this a stall; the computing threads spent none
+    assert time.process_time() - process_before >= 0.5 > 0.1 * wall[0]
+    assert compute() - compute_before < 0.1
+    assert dog.stalled() == 2.0
