@@ -31,14 +31,9 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array, Float
 
+from amppi.optim.base import check_at_most, check_int, check_positive
+
 __all__ = ["EvolutionConfig", "GradientConfig", "maximise_by_evolution", "maximise_by_gradient"]
-
-
-def _check_positive(config: object, names: tuple[str, ...]) -> None:
-    for name in names:
-        value = getattr(config, name)
-        if not value > 0:
-            raise ValueError(f"{name} must be > 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -67,16 +62,12 @@ class GradientConfig:
     local_scale: float = 0.1
 
     def __post_init__(self) -> None:
-        _check_positive(
-            self, ("num_candidates", "num_starts", "num_steps", "learning_rate", "local_scale")
-        )
-        if self.num_local < 0:
-            raise ValueError(f"num_local must be >= 0, got {self.num_local!r}")
-        if self.num_starts > self.num_candidates:
-            raise ValueError(
-                f"num_starts must be <= num_candidates ({self.num_candidates}), "
-                f"got {self.num_starts!r}"
-            )
+        for name in ("num_candidates", "num_starts", "num_steps"):
+            check_int(name, getattr(self, name), 1)
+        check_positive("learning_rate", self.learning_rate)
+        check_int("num_local", self.num_local, 0)
+        check_positive("local_scale", self.local_scale)
+        check_at_most("num_starts", self.num_starts, "num_candidates", self.num_candidates)
 
 
 @dataclass(frozen=True)
@@ -101,14 +92,10 @@ class EvolutionConfig:
     saturation: float = math.inf
 
     def __post_init__(self) -> None:
-        _check_positive(
-            self, ("num_candidates", "num_elites", "num_children", "num_rounds", "scale")
-        )
-        if self.num_elites > self.num_candidates:
-            raise ValueError(
-                f"num_elites must be <= num_candidates ({self.num_candidates}), "
-                f"got {self.num_elites!r}"
-            )
+        for name in ("num_candidates", "num_elites", "num_children", "num_rounds"):
+            check_int(name, getattr(self, name), 1)
+        check_positive("scale", self.scale)
+        check_at_most("num_elites", self.num_elites, "num_candidates", self.num_candidates)
 
 
 def maximise_by_gradient(

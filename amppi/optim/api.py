@@ -1,7 +1,7 @@
 """``minimize`` / ``maximize``: any registry optimiser on a plain Python function.
 
     from amppi.optim import minimize
-    res = minimize(fun, [(-5, 10), (0, 15)], method="bore-mlp", budget=50, seed=0)
+    res = minimize(fun, [(-5, 10), (0, 15)], method="bore-mlp-local", budget=50, seed=0)
     res.x, res.fun, res.xs, res.ys
 
 ``fun`` takes a 1-D NumPy array in the user's units and returns a real number. The
@@ -110,7 +110,7 @@ def _optimise(
 def minimize(
     fun: Callable[[np.ndarray], Any],
     bounds: Sequence[tuple[float, float]] | Box,
-    method: str = "bore-mlp",
+    method: str = "bore-mlp-local",
     budget: int = 50,
     seed: int = 0,
     **options: Any,
@@ -122,7 +122,10 @@ def minimize(
             infinities count as failed evaluations.
         bounds: ``[(low, high), ...]`` per dimension, or a :class:`~amppi.spaces.Box`
             (which may have log-scaled dimensions).
-        method: a name of :data:`amppi.optim.registry.NAMES`.
+        method: a name of :data:`amppi.optim.registry.NAMES`; the default,
+            ``bore-mlp-local`` (our BORE-MLP variant; its regrets on the synthetic
+            benchmarks are in ``benchmarks/RESULTS.md``), keeps this function's
+            optimiser from when that one was named ``bore-mlp``.
         budget: number of evaluations.
         seed: seed of the optimiser's random stream.
         **options: the optimiser factory's keyword options (hashable values).
@@ -141,7 +144,7 @@ def minimize(
 def maximize(
     fun: Callable[[np.ndarray], Any],
     bounds: Sequence[tuple[float, float]] | Box,
-    method: str = "bore-mlp",
+    method: str = "bore-mlp-local",
     budget: int = 50,
     seed: int = 0,
     **options: Any,

@@ -9,10 +9,28 @@ objective ``g`` over the unit cube ``[0, 1]^d``:
 
 All three are jittable and run inside ``lax.scan``: the state has a fixed shape for
 a given budget (``capacity``), so nothing grows while the loop runs.
+
+Shared pieces, composed by the factories so that each file keeps only what is its own:
+
+- :func:`observing`: an optimiser whose state is the :class:`Observations` buffer
+  (``init`` empties it, ``tell`` records), around an ``ask`` of its own;
+- :func:`model_or_uniform`: the ask "the model's point once ``ready(state)``, a uniform
+  point before", for any state; :func:`enough_valid` is the usual ``ready``;
+- :func:`forwards_options`: a factory that passes ``**options`` on to another shows
+  that one's keyword options in its signature, so ``inspect.signature`` (and
+  :func:`amppi.optim.registry.make`) sees every option a name accepts;
+- ``check_*``: argument checks that raise ``ValueError`` naming the field and value
+  (booleans are never numbers here).
+
+Initial design: a factory built with ``num_initial = N`` treats the first ``N`` points
+it is told as its initial design, whether it asked for them (uniform points) or the
+caller chose and told them before any ask; nothing assumes that a told point was asked.
 """
 
 from __future__ import annotations
 
+import inspect
+import math
 import numbers
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -24,8 +42,17 @@ from jaxtyping import Array, Bool, Float, Int
 __all__ = [
     "Observations",
     "Optimiser",
+    "check_at_most",
+    "check_int",
+    "check_non_negative",
+    "check_positive",
+    "check_probability",
     "check_sizes",
     "empty_observations",
+    "enough_valid",
+    "forwards_options",
+    "model_or_uniform",
+    "observing",
     "record",
     "uniform",
     "valid_mask",
@@ -87,18 +114,125 @@ def uniform(key: Array, dim: int) -> Float[Array, " d"]:
     return jax.random.uniform(key, (dim,))
 
 
+def _is_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def check_int(name: str, value: object, low: int) -> None:
+    """``value`` is an int (not a bool) ``>= low``, else ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+        raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+
+
+def check_positive(name: str, value: object) -> None:
+    """``value`` is a finite real number ``> 0`` (not a bool)."""
+    if not (_is_real(value) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def check_non_negative(name: str, value: object) -> None:
+    """``value`` is a finite real number ``>= 0`` (not a bool)."""
+    if not (_is_real(value) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def check_probability(name: str, value: object, *, zero: bool = False) -> None:
+    """``value`` is a real number in ``(0, 1)``, or in ``[0, 1)`` with ``zero=True``."""
+    low_ok = _is_real(value) and (value >= 0 if zero else value > 0)
+    if not (low_ok and value < 1):
+        interval = "[0, 1)" if zero else "(0, 1)"
+        raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
+
+
+def check_at_most(name: str, value: int, limit_name: str, limit: int) -> None:
+    """``value <= limit``, where ``limit`` is the value of the field ``limit_name``."""
+    if value > limit:
+        raise ValueError(f"{name} must be <= {limit_name} ({limit}), got {value!r}")
+
+
 def check_sizes(dim: int, budget: int, num_initial: int) -> None:
     """Validate a factory's static sizes; raise ``ValueError`` naming the field and value.
 
     Args:
         dim: the search-space dimension, ``>= 1``.
         budget: the number of evaluations (the buffers' capacity), ``>= 1``.
-        num_initial: uniform random points asked before the model is used,
-            ``0 <= num_initial <= budget``.
+        num_initial: the initial design's size (uniform points asked, or points told
+            before the first ask), ``0 <= num_initial <= budget``.
     """
-    sizes = (("dim", dim, 1), ("budget", budget, 1), ("num_initial", num_initial, 0))
-    for name, value, low in sizes:
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-            raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
-    if num_initial > budget:
-        raise ValueError(f"num_initial must be <= budget ({budget}), got {num_initial!r}")
+    check_int("dim", dim, 1)
+    check_int("budget", budget, 1)
+    check_int("num_initial", num_initial, 0)
+    check_at_most("num_initial", num_initial, "budget", budget)
+
+
+def observing(
+    dim: int,
+    budget: int,
+    ask: Callable[[Array, Observations], tuple[Float[Array, " d"], Observations]],
+) -> Optimiser:
+    """An optimiser whose state is the :class:`Observations` buffer, around its own ``ask``.
+
+    ``init`` returns an empty buffer of capacity ``budget`` (the key is unused) and
+    ``tell`` records ``(x, g)``; ``ask(key, obs) -> (x, obs)`` is the factory's.
+    """
+
+    def init(key: Array) -> Observations:
+        del key
+        return empty_observations(budget, dim)
+
+    return Optimiser(init, ask, record)
+
+
+def model_or_uniform(
+    dim: int,
+    ready: Callable[[OptState], Bool[Array, ""]],
+    model: Callable[[Array, OptState], tuple[Float[Array, " d"], OptState]],
+) -> Callable[[Array, OptState], tuple[Float[Array, " d"], OptState]]:
+    """The ask "``model(key, state)`` once ``ready(state)``, else a uniform point".
+
+    The key is split into ``(uniform key, model key)``; the uniform branch leaves the
+    state unchanged. Works for any state (an :class:`Observations` buffer or a state
+    holding one).
+    """
+
+    def ask(key: Array, state: OptState) -> tuple[Float[Array, " d"], OptState]:
+        key_random, key_model = jax.random.split(key)
+        return jax.lax.cond(
+            ready(state),
+            lambda: model(key_model, state),
+            lambda: (uniform(key_random, dim), state),
+        )
+
+    return ask
+
+
+def enough_valid(min_valid: int) -> Callable[[Observations], Bool[Array, ""]]:
+    """``ready(obs)``: at least ``min_valid`` told points have a finite objective."""
+
+    def ready(obs: Observations) -> Bool[Array, ""]:
+        return jnp.sum(valid_mask(obs)) >= min_valid
+
+    return ready
+
+
+def forwards_options(target: Callable[..., Any]) -> Callable[[Callable], Callable]:
+    """Decorate a factory whose ``**options`` go to ``target``: its signature lists them.
+
+    The decorated factory's ``__signature__`` is its own parameters without ``**options``,
+    followed by ``target``'s keyword-only parameters it does not name itself (and
+    ``target``'s own ``**kwargs``, if it has one). The factory's behaviour is unchanged.
+    """
+
+    def decorate(factory: Callable) -> Callable:
+        own = inspect.signature(factory)
+        kept = [p for p in own.parameters.values() if p.kind is not p.VAR_KEYWORD]
+        names = {p.name for p in kept}
+        forwarded = [
+            p
+            for p in inspect.signature(target).parameters.values()
+            if p.kind in (p.KEYWORD_ONLY, p.VAR_KEYWORD) and p.name not in names
+        ]
+        factory.__signature__ = own.replace(parameters=kept + forwarded)
+        return factory
+
+    return decorate

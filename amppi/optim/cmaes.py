@@ -21,28 +21,45 @@ reflected an odd number of times are flipped in ``C`` and the paths: the distrib
 asked points is unchanged and the mean stays in ``[0, 1]^d``. A told ``x`` that is not the
 pending candidate (e.g. a point the caller chose) enters as the step ``(x - m) / sigma``.
 
-Step size: the paper sets ``sigma_0 = 10`` in physical units, on ranges of very different
-widths (Table 1). We map it to the unit cube as ``min(10 / mean range width, 1/2)``: the
-mean widths are 15.0 (Pendulum), 1.2 (Half-Cheetah), 12.5 (Fetchreach) and 0.31 (Panda),
-so the ratio exceeds 1/2 on every task, i.e. the paper's initial step spans the whole box,
-and the cap gives ``sigma0 = 1/2`` (half the cube, from a mean at its centre) for all of
-them: the default. A wider step only makes the mirrored samples more uniform. ``sigma0``
-is an option.
+Step size: the paper sets ``sigma_0 = 10`` in physical units (Sec. 5.2), on ranges of
+very different widths (Table 1). On the unit cube that is ``10 / range width``: with the
+mean widths 15.0 (Pendulum), 1.2 (Half-Cheetah), 12.5 (Fetchreach) and 0.31 (Panda) it is
+0.67, 8.3, 0.8 and 32 cube widths, more than half the box on every task. We cap it at
+``sigma0 = 1/2`` (half the cube, which from a mean at its centre reaches both faces at
+one standard deviation): a wider step only makes the mirrored samples more uniform. So
+``sigma0 = min(10 / width, 1/2) = 1/2`` on every task is the default; it is an option.
+
+Initial design: with ``num_initial = N`` the first ``N`` points told (the uniform points
+it asks for, or points the caller tells before any ask) are a design, not a generation:
+they enter no ranking, and the mean moves to the best of them with a finite ``g`` (it
+stays at the centre while none is finite). Sampling starts from there with ``sigma0``.
+With ``N = 0`` (the default) the first generation is sampled around the centre.
 """
 
 from __future__ import annotations
 
 import math
-import numbers
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from amppi.optim.base import Optimiser, check_sizes
+from amppi.optim.base import Optimiser, check_int, check_positive, check_sizes, uniform
 
-__all__ = ["CMAESState", "make_cmaes", "mirror"]
+__all__ = [
+    "CMAESState",
+    "StrategyParameters",
+    "initial_state",
+    "make_cmaes",
+    "mirror",
+    "sample",
+    "strategy_parameters",
+    "tell_design",
+    "tell_generation",
+    "update",
+]
 
 # A told point within this distance (per coordinate) of the pending candidate is that one.
 _MATCH_TOLERANCE = 1e-6
@@ -62,6 +79,8 @@ class CMAESState(NamedTuple):
         steps: ``(popsize, d)`` steps of the current generation's told points.
         fitness: ``(popsize,)`` their ``g``, ``-inf`` where failed or not yet told.
         told: ``()`` int32, points told in the current generation.
+        design_told: ``()`` int32, initial-design points told (at most ``num_initial``).
+        design_best: ``()`` the best finite ``g`` of the design, ``-inf`` while none.
     """
 
     mean: Float[Array, " d"]
@@ -74,48 +93,38 @@ class CMAESState(NamedTuple):
     steps: Float[Array, "p d"]
     fitness: Float[Array, " p"]
     told: Int[Array, ""]
+    design_told: Int[Array, ""]
+    design_best: Float[Array, ""]
 
 
-def mirror(x: Float[Array, " d"]) -> Float[Array, " d"]:
-    """Reflect ``x`` into ``[0, 1]`` at both faces (periodically, for any distance)."""
-    t = jnp.mod(x, 2.0)
-    return jnp.where(t > 1.0, 2.0 - t, t)
+@dataclass(frozen=True)
+class StrategyParameters:
+    """The tutorial's default strategy parameters (its Table 1, ``alpha_cov = 2``).
 
-
-def make_cmaes(
-    dim: int,
-    budget: int,
-    *,
-    num_initial: int = 0,
-    popsize: int = 2,
-    sigma0: float = 0.5,
-) -> Optimiser:
-    """CMA-ES with the paper's population size 2 (Sec. 5.2), mean starting at the centre.
-
-    Args:
-        dim: search-space dimension ``n``.
-        budget: number of evaluations; CMA-ES keeps no history, so it is only validated.
-        num_initial: accepted so that every factory takes the same arguments; CMA-ES
-            samples from its search distribution from the first ask, so it changes nothing.
-        popsize: ``lambda``, points per generation, ``>= 2``.
-        sigma0: initial step size on the unit cube, ``> 0`` (see the module docstring for
-            how it relates to the paper's ``sigma_0 = 10``).
-
-    Returns:
-        An :class:`~amppi.optim.base.Optimiser` over :class:`CMAESState`.
+    Attributes:
+        popsize: ``lambda``, points per generation.
+        mu: ``lambda // 2``, the parents.
+        weights: ``(lambda,)`` recombination weights, negative for the worse half.
+        mu_eff: variance-effective selection mass of the positive weights.
+        c_sigma, d_sigma: step-size cumulation and damping.
+        c_c, c_1, c_mu: covariance cumulation, rank-one and rank-mu learning rates.
+        chi_n: ``E||N(0, I)||``.
     """
-    check_sizes(dim, budget, num_initial)
-    if isinstance(popsize, bool) or not isinstance(popsize, numbers.Integral) or popsize < 2:
-        raise ValueError(f"popsize must be an int >= 2, got {popsize!r}")
-    if (
-        isinstance(sigma0, bool)
-        or not isinstance(sigma0, numbers.Real)
-        or not math.isfinite(sigma0)
-        or sigma0 <= 0
-    ):
-        raise ValueError(f"sigma0 must be a finite number > 0, got {sigma0!r}")
 
-    # Default strategy parameters of the tutorial (its Table 1), alpha_cov = 2.
+    popsize: int
+    mu: int
+    weights: tuple[float, ...]
+    mu_eff: float
+    c_sigma: float
+    d_sigma: float
+    c_c: float
+    c_1: float
+    c_mu: float
+    chi_n: float
+
+
+def strategy_parameters(dim: int, popsize: int) -> StrategyParameters:
+    """Table 1 of Hansen's tutorial for dimension ``n = dim`` and ``lambda = popsize``."""
     n = dim
     mu = popsize // 2
     raw = [math.log((popsize + 1) / 2) - math.log(i + 1) for i in range(popsize)]
@@ -133,91 +142,187 @@ def make_cmaes(
         )
     else:
         negative_scale = 0.0
-    weights = jnp.array(
-        [w / sum(positive) if w >= 0 else negative_scale * w / -sum(negative) for w in raw]
+    weights = tuple(
+        w / sum(positive) if w >= 0 else negative_scale * w / -sum(negative) for w in raw
     )
-    chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n**2))  # E||N(0, I)||
+    chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n**2))
+    return StrategyParameters(popsize, mu, weights, mu_eff, c_sigma, d_sigma, c_c, c_1, c_mu, chi_n)
+
+
+def mirror(x: Float[Array, " d"]) -> Float[Array, " d"]:
+    """Reflect ``x`` into ``[0, 1]`` at both faces (periodically, for any distance)."""
+    t = jnp.mod(x, 2.0)
+    return jnp.where(t > 1.0, 2.0 - t, t)
+
+
+def initial_state(dim: int, popsize: int, sigma0: float) -> CMAESState:
+    """Mean at the cube's centre, step ``sigma0``, ``C = I``, paths zero, nothing told."""
+    return CMAESState(
+        mean=jnp.full((dim,), 0.5),
+        sigma=jnp.asarray(sigma0, jnp.float32),
+        cov=jnp.eye(dim),
+        path_sigma=jnp.zeros(dim),
+        path_c=jnp.zeros(dim),
+        generation=jnp.zeros((), jnp.int32),
+        pending=jnp.zeros(dim),
+        steps=jnp.zeros((popsize, dim)),
+        fitness=jnp.full((popsize,), -jnp.inf),
+        told=jnp.zeros((), jnp.int32),
+        design_told=jnp.zeros((), jnp.int32),
+        design_best=jnp.asarray(-jnp.inf, jnp.float32),
+    )
+
+
+def _eigen(cov: Float[Array, "d d"]) -> tuple[Float[Array, "d d"], Float[Array, " d"]]:
+    """``C = B diag(D^2) B^T``: eigenvectors ``B`` and standard deviations ``D``."""
+    eigvals, basis = jnp.linalg.eigh(cov)
+    return basis, jnp.sqrt(jnp.maximum(eigvals, 1e-20))
+
+
+def sample(key: Array, state: CMAESState) -> tuple[Float[Array, " d"], CMAESState]:
+    """A candidate ``mirror(m + sigma y)``, ``y ~ N(0, C)``, kept as the pending step."""
+    basis, scale = _eigen(state.cov)
+    y = basis @ (scale * jax.random.normal(key, state.mean.shape))  # Eqs. (38)-(39)
+    return mirror(state.mean + state.sigma * y), state._replace(pending=y)
+
+
+def update(params: StrategyParameters, state: CMAESState) -> CMAESState:
+    """One generation's update of mean, paths, covariance and step (Eqs. 41-47)."""
+    n = state.mean.shape[0]
+    c_sigma, c_c, mu_eff = params.c_sigma, params.c_c, params.mu_eff
+    order = jnp.argsort(-state.fitness, stable=True)
+    ranked = state.steps[order]  # (popsize, d), best first
+    # Failed points rank last; they get no weight, positive or negative.
+    w = jnp.where(jnp.isfinite(state.fitness[order]), jnp.array(params.weights), 0.0)
+    y_w = jnp.maximum(w, 0.0) @ ranked  # Eq. (41)
+    basis, scale = _eigen(state.cov)
+    whitened = (ranked @ basis) / scale  # rows: D^-1 B^T y_i
+    inv_sqrt_cov_y = basis @ ((basis.T @ y_w) / scale)
+    path_sigma = (1 - c_sigma) * state.path_sigma + math.sqrt(
+        c_sigma * (2 - c_sigma) * mu_eff
+    ) * inv_sqrt_cov_y  # Eq. (43)
+    norm = jnp.linalg.norm(path_sigma)
+    correction = jnp.sqrt(1 - (1 - c_sigma) ** (2 * (state.generation + 1)))
+    h_sigma = (norm / correction < (1.4 + 2 / (n + 1)) * params.chi_n).astype(y_w.dtype)
+    path_c = (1 - c_c) * state.path_c + h_sigma * math.sqrt(
+        c_c * (2 - c_c) * mu_eff
+    ) * y_w  # Eq. (45)
+    delta_h = (1 - h_sigma) * c_c * (2 - c_c)
+    # Eq. (46): negative weights are rescaled by n / |C^-1/2 y_i|^2.
+    w_cov = jnp.where(w >= 0, w, w * n / jnp.maximum(jnp.sum(whitened**2, axis=1), 1e-20))
+    rank_mu = jnp.einsum("i,ij,ik->jk", w_cov, ranked, ranked)
+    cov = (
+        (1 + params.c_1 * delta_h - params.c_1 - params.c_mu * jnp.sum(w)) * state.cov
+        + params.c_1 * jnp.outer(path_c, path_c)
+        + params.c_mu * rank_mu
+    )  # Eq. (47)
+    sigma = state.sigma * jnp.exp(c_sigma / params.d_sigma * (norm / params.chi_n - 1))  # (44)
+    mean = state.mean + state.sigma * y_w  # Eq. (42), c_m = 1
+    # Fold the mean into the cube; an odd number of reflections flips that axis.
+    flip = jnp.where(jnp.mod(mean, 2.0) > 1.0, -1.0, 1.0)
+    return state._replace(
+        mean=mirror(mean),
+        sigma=sigma,
+        cov=flip[:, None] * (0.5 * (cov + cov.T)) * flip[None, :],
+        path_sigma=flip * path_sigma,
+        path_c=flip * path_c,
+        generation=state.generation + 1,
+    )
+
+
+def tell_generation(
+    params: StrategyParameters, state: CMAESState, x: Float[Array, " d"], g: Float[Array, ""]
+) -> CMAESState:
+    """Store ``(step, g)`` in the generation; after ``popsize`` of them, update and reset.
+
+    A generation with fewer than ``mu`` finite values leaves the distribution unchanged.
+    """
+    candidate = mirror(state.mean + state.sigma * state.pending)
+    is_pending = jnp.all(jnp.abs(candidate - x) <= _MATCH_TOLERANCE)
+    step = jnp.where(is_pending, state.pending, (x - state.mean) / state.sigma)
+    slot = state.told
+    state = state._replace(
+        steps=state.steps.at[slot].set(step),
+        fitness=state.fitness.at[slot].set(jnp.where(jnp.isfinite(g), g, -jnp.inf)),
+        told=slot + 1,
+    )
+
+    def end_generation(state: CMAESState) -> CMAESState:
+        enough = jnp.sum(jnp.isfinite(state.fitness)) >= params.mu
+        state = jax.lax.cond(enough, lambda s: update(params, s), lambda s: s, state)
+        return state._replace(
+            fitness=jnp.full((params.popsize,), -jnp.inf), told=jnp.zeros((), jnp.int32)
+        )
+
+    return jax.lax.cond(state.told == params.popsize, end_generation, lambda s: s, state)
+
+
+def tell_design(state: CMAESState, x: Float[Array, " d"], g: Float[Array, ""]) -> CMAESState:
+    """Record an initial-design point: the mean becomes the best finite one so far."""
+    better = jnp.isfinite(g) & (g > state.design_best)
+    return state._replace(
+        mean=jnp.where(better, jnp.asarray(x, state.mean.dtype), state.mean),
+        design_best=jnp.where(better, jnp.asarray(g, state.design_best.dtype), state.design_best),
+        design_told=state.design_told + 1,
+    )
+
+
+def make_cmaes(
+    dim: int,
+    budget: int,
+    *,
+    num_initial: int = 0,
+    popsize: int = 2,
+    sigma0: float = 0.5,
+) -> Optimiser:
+    """CMA-ES as the paper's baseline (Sec. 5.2: ``sigma_0 = 10``, population size 2).
+
+    Where each default comes from: ``popsize = 2`` is the paper's; ``sigma0 = 1/2`` is
+    the paper's ``sigma_0 = 10`` mapped to the unit cube (module docstring); the
+    strategy constants are Hansen's tutorial defaults (:func:`strategy_parameters`);
+    ``num_initial = 0`` keeps pycma's start, the mean at the centre of the box
+    (the loop's shared initial design passes its own ``N``).
+
+    Args:
+        dim: search-space dimension ``n``.
+        budget: number of evaluations; CMA-ES keeps no history, so it is only validated.
+        num_initial: initial design size: the first ``num_initial`` points told (asked
+            as uniform points, or told by the caller before any ask) enter no
+            generation, and the mean starts at the best of them.
+        popsize: ``lambda``, points per generation, ``>= 2``.
+        sigma0: initial step size on the unit cube, ``> 0``.
+
+    Returns:
+        An :class:`~amppi.optim.base.Optimiser` over :class:`CMAESState`.
+    """
+    check_sizes(dim, budget, num_initial)
+    check_int("popsize", popsize, 2)
+    check_positive("sigma0", sigma0)
+    params = strategy_parameters(dim, popsize)
 
     def init(key: Array) -> CMAESState:
         del key
-        return CMAESState(
-            mean=jnp.full((dim,), 0.5),
-            sigma=jnp.asarray(sigma0, jnp.float32),
-            cov=jnp.eye(dim),
-            path_sigma=jnp.zeros(dim),
-            path_c=jnp.zeros(dim),
-            generation=jnp.zeros((), jnp.int32),
-            pending=jnp.zeros(dim),
-            steps=jnp.zeros((popsize, dim)),
-            fitness=jnp.full((popsize,), -jnp.inf),
-            told=jnp.zeros((), jnp.int32),
-        )
-
-    def eigen(cov: Float[Array, "d d"]) -> tuple[Float[Array, "d d"], Float[Array, " d"]]:
-        """``C = B diag(D^2) B^T``: eigenvectors ``B`` and standard deviations ``D``."""
-        eigvals, basis = jnp.linalg.eigh(cov)
-        return basis, jnp.sqrt(jnp.maximum(eigvals, 1e-20))
-
-    def ask(key: Array, state: CMAESState) -> tuple[Float[Array, " d"], CMAESState]:
-        basis, scale = eigen(state.cov)
-        y = basis @ (scale * jax.random.normal(key, (dim,)))  # Eqs. (38)-(39)
-        return mirror(state.mean + state.sigma * y), state._replace(pending=y)
-
-    def update(state: CMAESState) -> CMAESState:
-        order = jnp.argsort(-state.fitness, stable=True)
-        ranked = state.steps[order]  # (popsize, d), best first
-        # Failed points rank last; they get no weight, positive or negative.
-        w = jnp.where(jnp.isfinite(state.fitness[order]), weights, 0.0)
-        y_w = jnp.maximum(w, 0.0) @ ranked  # Eq. (41)
-        basis, scale = eigen(state.cov)
-        whitened = (ranked @ basis) / scale  # rows: D^-1 B^T y_i
-        inv_sqrt_cov_y = basis @ ((basis.T @ y_w) / scale)
-        path_sigma = (1 - c_sigma) * state.path_sigma + math.sqrt(
-            c_sigma * (2 - c_sigma) * mu_eff
-        ) * inv_sqrt_cov_y  # Eq. (43)
-        norm = jnp.linalg.norm(path_sigma)
-        correction = jnp.sqrt(1 - (1 - c_sigma) ** (2 * (state.generation + 1)))
-        h_sigma = (norm / correction < (1.4 + 2 / (n + 1)) * chi_n).astype(y_w.dtype)
-        path_c = (1 - c_c) * state.path_c + h_sigma * math.sqrt(
-            c_c * (2 - c_c) * mu_eff
-        ) * y_w  # Eq. (45)
-        delta_h = (1 - h_sigma) * c_c * (2 - c_c)
-        # Eq. (46): negative weights are rescaled by n / |C^-1/2 y_i|^2.
-        w_cov = jnp.where(w >= 0, w, w * n / jnp.maximum(jnp.sum(whitened**2, axis=1), 1e-20))
-        rank_mu = jnp.einsum("i,ij,ik->jk", w_cov, ranked, ranked)
-        cov = (
-            (1 + c_1 * delta_h - c_1 - c_mu * jnp.sum(w)) * state.cov
-            + c_1 * jnp.outer(path_c, path_c)
-            + c_mu * rank_mu
-        )  # Eq. (47)
-        sigma = state.sigma * jnp.exp(c_sigma / d_sigma * (norm / chi_n - 1))  # Eq. (44)
-        mean = state.mean + state.sigma * y_w  # Eq. (42), c_m = 1
-        # Fold the mean into the cube; an odd number of reflections flips that axis.
-        flip = jnp.where(jnp.mod(mean, 2.0) > 1.0, -1.0, 1.0)
-        return state._replace(
-            mean=mirror(mean),
-            sigma=sigma,
-            cov=flip[:, None] * (0.5 * (cov + cov.T)) * flip[None, :],
-            path_sigma=flip * path_sigma,
-            path_c=flip * path_c,
-            generation=state.generation + 1,
-        )
-
-    def end_generation(state: CMAESState) -> CMAESState:
-        enough = jnp.sum(jnp.isfinite(state.fitness)) >= mu
-        state = jax.lax.cond(enough, update, lambda s: s, state)
-        return state._replace(fitness=jnp.full((popsize,), -jnp.inf), told=jnp.zeros((), jnp.int32))
+        return initial_state(dim, popsize, sigma0)
 
     def tell(state: CMAESState, x: Float[Array, " d"], g: Float[Array, ""]) -> CMAESState:
-        candidate = mirror(state.mean + state.sigma * state.pending)
-        is_pending = jnp.all(jnp.abs(candidate - x) <= _MATCH_TOLERANCE)
-        step = jnp.where(is_pending, state.pending, (x - state.mean) / state.sigma)
-        slot = state.told
-        state = state._replace(
-            steps=state.steps.at[slot].set(step),
-            fitness=state.fitness.at[slot].set(jnp.where(jnp.isfinite(g), g, -jnp.inf)),
-            told=slot + 1,
-        )
-        return jax.lax.cond(state.told == popsize, end_generation, lambda s: s, state)
+        return tell_generation(params, state, x, g)
 
-    return Optimiser(init, ask, tell)
+    if num_initial == 0:
+        return Optimiser(init, sample, tell)
+
+    def in_design(state: CMAESState) -> Array:
+        return state.design_told < num_initial
+
+    def ask_with_design(key: Array, state: CMAESState) -> tuple[Float[Array, " d"], CMAESState]:
+        return jax.lax.cond(
+            in_design(state), lambda: (uniform(key, dim), state), lambda: sample(key, state)
+        )
+
+    def tell_with_design(
+        state: CMAESState, x: Float[Array, " d"], g: Float[Array, ""]
+    ) -> CMAESState:
+        return jax.lax.cond(
+            in_design(state), lambda: tell_design(state, x, g), lambda: tell(state, x, g)
+        )
+
+    return Optimiser(init, ask_with_design, tell_with_design)

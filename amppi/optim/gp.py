@@ -50,6 +50,7 @@ from amppi.optim.base import (
     Optimiser,
     check_sizes,
     empty_observations,
+    forwards_options,
     record,
     uniform,
     valid_mask,
@@ -477,6 +478,7 @@ def _make_gp(
     return Optimiser(init, ask, tell)
 
 
+@forwards_options(_make_gp)
 def make_gp_homo(dim: int, budget: int, **options: Any) -> Optimiser:
     """GP-BO with homoscedastic Gaussian noise and UCB (BO_homo of Sec. 5.2).
 
@@ -511,6 +513,7 @@ def make_gp_homo(dim: int, budget: int, **options: Any) -> Optimiser:
     return _make_gp(dim, budget, condition, **options)
 
 
+@forwards_options(_make_gp)
 def make_gp_hetero(
     dim: int,
     budget: int,

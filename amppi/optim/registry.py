@@ -1,20 +1,22 @@
 """Every optimiser by name, built through one call: ``make(name, dim, budget, **options)``.
 
 Factories are imported when first asked for (``module:function`` below), so a missing
-optional module only fails the name that needs it.
+optional module only fails the name that needs it. The paper's methods keep the paper's
+names; our variants are appended after them (a method's position in :data:`NAMES` picks
+its random stream in a sweep, so new names go at the end).
 """
 
 from __future__ import annotations
 
 import ast
 import importlib
-import re
+import inspect
 from collections.abc import Callable
 from typing import Any
 
 from amppi.optim.base import Optimiser
 
-__all__ = ["NAMES", "get", "make", "option_value"]
+__all__ = ["NAMES", "get", "make", "option_names", "option_value"]
 
 _FACTORIES: dict[str, str] = {
     "random": "amppi.optim.random_search:make_random",
@@ -24,6 +26,8 @@ _FACTORIES: dict[str, str] = {
     "gp-hetero": "amppi.optim.gp:make_gp_hetero",
     "tpe": "amppi.optim.tpe:make_tpe",
     "cmaes": "amppi.optim.cmaes:make_cmaes",
+    "bore-mlp-local": "amppi.optim.bore:make_bore_mlp_local",
+    "bore-rf-cap": "amppi.optim.bore:make_bore_rf_cap",
 }
 
 NAMES: tuple[str, ...] = tuple(_FACTORIES)
@@ -41,6 +45,16 @@ def get(name: str) -> Callable[..., Optimiser]:
     return getattr(importlib.import_module(module), function)
 
 
+def option_names(name: str) -> tuple[str, ...]:
+    """The keyword options the factory of ``name`` accepts, read from its signature.
+
+    A factory that passes ``**options`` on declares them with
+    :func:`~amppi.optim.base.forwards_options`, so they are listed too.
+    """
+    parameters = list(inspect.signature(get(name)).parameters.values())[2:]
+    return tuple(p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+
 def make(name: str, dim: int, budget: int, **options: Any) -> Optimiser:
     """Build the optimiser ``name`` maximising over ``[0, 1]^dim`` with ``budget`` evaluations.
 
@@ -48,19 +62,24 @@ def make(name: str, dim: int, budget: int, **options: Any) -> Optimiser:
         name: one of :data:`NAMES`.
         dim: search-space dimension.
         budget: number of evaluations (the state's capacity).
-        **options: keyword options of that factory (``num_initial``, ...).
+        **options: keyword options of that factory (:func:`option_names`).
 
     Raises:
-        ValueError: unknown ``name`` or option, or sizes/options the factory rejects.
+        ValueError: unknown ``name`` or option, or sizes/options the factory rejects. A
+            factory with an undeclared ``**options`` reports unknown options itself.
     """
     factory = get(name)
-    try:
-        return factory(dim, budget, **options)
-    except TypeError as error:
-        unknown = re.search(r"unexpected keyword argument '(\w+)'", str(error))
-        if unknown is None:
-            raise
-        raise ValueError(f"unknown option {unknown.group(1)!r} for optimiser {name!r}") from None
+    signature = inspect.signature(factory)
+    open_ended = any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values())
+    accepted = option_names(name)
+    unknown = [key for key in options if key not in accepted]
+    if unknown and not open_ended:
+        raise ValueError(
+            f"unknown option {unknown[0]!r} for optimiser {name!r}; "
+            f"valid options: {', '.join(accepted)}"
+        )
+    bound = signature.bind(dim, budget, **options)
+    return factory(*bound.args, **bound.kwargs)
 
 
 def option_value(text: str) -> object:

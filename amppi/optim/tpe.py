@@ -20,7 +20,6 @@ paper's Eq. (ratio) is asked; expected improvement grows with it (Bergstra et al
 from __future__ import annotations
 
 import math
-import numbers
 
 import jax
 import jax.numpy as jnp
@@ -30,10 +29,13 @@ from jaxtyping import Array, Bool, Float
 from amppi.optim.base import (
     Observations,
     Optimiser,
+    check_int,
+    check_positive,
+    check_probability,
     check_sizes,
-    empty_observations,
-    record,
-    uniform,
+    enough_valid,
+    model_or_uniform,
+    observing,
     valid_mask,
 )
 
@@ -145,12 +147,19 @@ def make_tpe(
 ) -> Optimiser:
     """TPE over ``[0, 1]^dim`` with the paper's quantile ``gamma = 0.5`` (Sec. 5.2).
 
-    Until ``max(num_initial, 2)`` valid points are known, points are uniform.
+    Until ``max(num_initial, 2)`` valid points are known (asked as uniform points, or
+    told as an initial design before the first ask), points are uniform.
+
+    Where each default comes from: ``gamma = 0.5`` is the paper's (Sec. 5.2, "Other
+    methods"); ``num_candidates = 24`` and ``prior_weight = 1`` are Optuna's
+    ``TPESampler`` defaults (``n_ei_candidates``, ``prior_weight``), like the bandwidth
+    rule (module docstring); ``num_initial = 5`` is the initial design every model-based
+    method here shares, not tuned. None was tuned on any benchmark.
 
     Args:
         dim: search-space dimension ``d``.
         budget: number of evaluations, the capacity of the observation buffer.
-        num_initial: uniform random points before the Parzen estimators are used.
+        num_initial: initial design size (uniform points) before the estimators are used.
         gamma: quantile of the good group, in ``(0, 1)``.
         num_candidates: points drawn from ``a(x)`` per ask.
         prior_weight: weight of each estimator's prior component, ``> 0``.
@@ -160,45 +169,17 @@ def make_tpe(
         :class:`~amppi.optim.base.Observations` buffer.
     """
     check_sizes(dim, budget, num_initial)
-    if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real) or not 0 < gamma < 1:
-        raise ValueError(f"gamma must be a number in (0, 1), got {gamma!r}")
-    if (
-        isinstance(num_candidates, bool)
-        or not isinstance(num_candidates, numbers.Integral)
-        or num_candidates < 1
-    ):
-        raise ValueError(f"num_candidates must be an int >= 1, got {num_candidates!r}")
-    if (
-        isinstance(prior_weight, bool)
-        or not isinstance(prior_weight, numbers.Real)
-        or not math.isfinite(prior_weight)
-        or prior_weight <= 0
-    ):
-        raise ValueError(f"prior_weight must be a finite number > 0, got {prior_weight!r}")
-    min_valid = max(num_initial, 2)
+    check_probability("gamma", gamma)
+    check_int("num_candidates", num_candidates, 1)
+    check_positive("prior_weight", prior_weight)
 
-    def init(key: Array) -> Observations:
-        del key
-        return empty_observations(budget, dim)
-
-    def model_ask(key: Array, obs: Observations) -> Float[Array, " d"]:
+    def model_ask(key: Array, obs: Observations) -> tuple[Float[Array, " d"], Observations]:
         good, bad = split(obs, gamma)
         candidates = sample_parzen(key, num_candidates, obs.x, good, prior_weight)
         score = parzen_log_pdf(candidates, obs.x, good, prior_weight) - parzen_log_pdf(
             candidates, obs.x, bad, prior_weight
         )
-        return candidates[jnp.argmax(score)]
+        return candidates[jnp.argmax(score)], obs
 
-    def ask(key: Array, state: Observations) -> tuple[Float[Array, " d"], Observations]:
-        key_random, key_model = jax.random.split(key)
-        x = jax.lax.cond(
-            jnp.sum(valid_mask(state)) >= min_valid,
-            lambda: model_ask(key_model, state),
-            lambda: uniform(key_random, dim),
-        )
-        return x, state
-
-    def tell(state: Observations, x: Float[Array, " d"], g: Float[Array, ""]) -> Observations:
-        return record(state, x, g)
-
-    return Optimiser(init, ask, tell)
+    ask = model_or_uniform(dim, enough_valid(max(num_initial, 2)), model_ask)
+    return observing(dim, budget, ask)

@@ -13,9 +13,13 @@ from amppi.optim import registry
 from amppi.optim.base import Observations, Optimiser
 
 # Small model settings so that every ask compiles and runs fast; others use defaults.
+_FAST_MLP = dict(epochs=50, num_candidates=64, ascent_steps=5)
+_FAST_RF = dict(num_trees=8, depth=4, num_candidates=64, num_rounds=2)
 FAST_OPTIONS: dict[str, dict[str, Any]] = {
-    "bore-mlp": dict(epochs=50, num_candidates=64, ascent_steps=5),
-    "bore-rf": dict(num_trees=8, depth=4, num_candidates=64, num_rounds=2),
+    "bore-mlp": _FAST_MLP,
+    "bore-mlp-local": _FAST_MLP,
+    "bore-rf": _FAST_RF,
+    "bore-rf-cap": _FAST_RF,
 }
 
 

@@ -19,8 +19,8 @@ def bowl(x: np.ndarray) -> float:
 
 
 def test_minimize_finds_the_bottom_of_a_quadratic() -> None:
-    res = minimize(bowl, BOUNDS, method="bore-mlp", budget=30, seed=0)
-    assert isinstance(res, OptimizeResult) and res.success and res.method == "bore-mlp"
+    res = minimize(bowl, BOUNDS, method="bore-mlp-local", budget=30, seed=0)
+    assert isinstance(res, OptimizeResult) and res.success and res.method == "bore-mlp-local"
     assert res.fun < 0.5
     assert res.xs.shape == (30, 2) and res.ys.shape == (30,)
     np.testing.assert_allclose(res.ys, [bowl(x) for x in res.xs])

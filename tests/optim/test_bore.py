@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import inspect
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -20,7 +23,9 @@ from amppi.optim.bore import (
     labels,
     make_bore,
     make_bore_mlp,
+    make_bore_mlp_local,
     make_bore_rf,
+    make_bore_rf_cap,
     upper_quantile,
 )
 from amppi.optim.classifiers.forest import ForestConfig, fit_forest, forest_probability
@@ -186,7 +191,39 @@ def test_evolution_with_saturation_returns_a_random_point_at_the_cap() -> None:
     assert not np.allclose(x, x2)
 
 
-@pytest.mark.parametrize("make", [make_bore_mlp, make_bore_rf])
+def _defaults(factory) -> dict[str, object]:
+    return {
+        name: p.default
+        for name, p in inspect.signature(factory).parameters.items()
+        if p.default is not p.empty
+    }
+
+
+def test_the_paper_names_are_algorithm_3_with_the_papers_settings() -> None:
+    """Sec. 5.2: gamma 0.5 -> 0.05; MLP 2 x 32 ReLU, 1000 epochs, batch 32; 50 trees;
+    the plain argmax (no cap, no local screen, no duplicate filter, no random asks)."""
+    mlp, rf = _defaults(make_bore_mlp), _defaults(make_bore_rf)
+    for defaults in (mlp, rf):
+        assert defaults["gamma_start"] == 0.5 and defaults["gamma_end"] == 0.05
+        assert defaults["gamma"] is None
+        assert defaults["min_distance"] == 0.0 and defaults["random_rate"] == 0.0
+        assert defaults["saturation"] == math.inf
+    assert (mlp["hidden"], mlp["epochs"], mlp["batch_size"]) == ((32, 32), 1000, 32)
+    assert mlp["num_local"] == 0
+    assert rf["num_trees"] == 50
+
+
+def test_the_variants_keep_the_paper_defaults_they_do_not_change() -> None:
+    paper_mlp, local = _defaults(make_bore_mlp), _defaults(make_bore_mlp_local)
+    added = {"num_incumbents": 1, "saturation": 5.0, "num_local": 256, "local_scale": 0.1}
+    assert local == {**paper_mlp, **added}
+    paper_rf, cap = _defaults(make_bore_rf), _defaults(make_bore_rf_cap)
+    assert cap == {**paper_rf, "saturation": 0.8, "min_distance": 0.02}
+
+
+@pytest.mark.parametrize(
+    "make", [make_bore_mlp, make_bore_rf, make_bore_mlp_local, make_bore_rf_cap]
+)
 def test_bore_options_are_validated(make) -> None:
     for field, value in (("gamma_start", 1.0), ("gamma_end", 0.0), ("gamma", 1.5)):
         with pytest.raises(ValueError, match=field):
@@ -196,14 +233,16 @@ def test_bore_options_are_validated(make) -> None:
     for value in (-0.1, 1.0):
         with pytest.raises(ValueError, match="random_rate"):
             make(2, 10, random_rate=value)
-    for value in (-0.1, INF, NAN):
+    for value in (-0.1, INF, NAN, True):
         with pytest.raises(ValueError, match="min_distance"):
             make(2, 10, min_distance=value)
+    with pytest.raises(ValueError, match="gamma_start"):
+        make(2, 10, gamma_start=True)
 
 
-def test_bore_mlp_proposes_varied_points_near_the_optimum() -> None:
+def test_bore_mlp_local_proposes_varied_points_near_the_optimum() -> None:
     """With 29 observations of a peak at (0.8, 0.8), asks land near it, not on a corner."""
-    opt = make_bore_mlp(2, 30, num_initial=0, gamma=0.2)
+    opt = make_bore_mlp_local(2, 30, num_initial=0, gamma=0.2)
     xs = _asks_near_a_peak(opt, 6)
     assert float(jnp.max(jnp.linalg.norm(xs - 0.8, axis=-1))) < 0.25
     assert float(jnp.min(jnp.std(xs, axis=0))) > 0.01

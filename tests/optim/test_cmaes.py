@@ -49,7 +49,7 @@ def test_failed_points_never_move_the_distribution():
 
     states, points = jax.jit(lambda key: _run(opt, key, failing, 60))(jax.random.key(1))
     finite = jax.tree.map(lambda leaf: bool(jnp.all(jnp.isfinite(leaf))), states._asdict())
-    del finite["fitness"]  # -inf marks failed and pending points by design
+    del finite["fitness"], finite["design_best"]  # -inf marks failed or no points by design
     assert all(finite.values()), finite
     assert bool(jnp.all((points >= 0) & (points <= 1)))
 
@@ -85,8 +85,61 @@ def test_one_failed_point_in_a_generation_ranks_last():
         ({"sigma0": 0.0}, "sigma0"),
         ({"sigma0": float("nan")}, "sigma0"),
         ({"num_initial": 20}, "num_initial"),
+        ({"popsize": True}, "popsize"),
+        ({"sigma0": True}, "sigma0"),
     ],
 )
 def test_invalid_options_raise(options, field):
     with pytest.raises(ValueError, match=field):
         make_cmaes(2, 10, **options)
+
+
+def _tell_design(opt, xs, gs):
+    tell = jax.jit(opt.tell)
+    state = opt.init(jax.random.key(0))
+    for x, g in zip(xs, gs, strict=True):
+        state = tell(state, x, jnp.asarray(g, jnp.float32))
+    return state
+
+
+DESIGN = jnp.array([[0.1, 0.9], [0.35, 0.65], [0.8, 0.2], [0.6, 0.6]])
+
+
+def test_a_told_design_centres_the_first_generation_at_its_best_point():
+    opt = make_cmaes(2, 50, num_initial=4, sigma0=0.05)
+    state = _tell_design(opt, DESIGN, jax.vmap(_sphere)(DESIGN))
+    # The design enters no generation; the mean is the best design point.
+    np.testing.assert_array_equal(state.mean, DESIGN[1])
+    assert int(state.told) == 0 and int(state.generation) == 0
+    np.testing.assert_array_equal(state.cov, jnp.eye(2))
+    keys = jax.random.split(jax.random.key(1), 256)
+    points, _ = jax.jit(jax.vmap(opt.ask, in_axes=(0, None)))(keys, state)
+    np.testing.assert_allclose(jnp.mean(points, axis=0), DESIGN[1], atol=0.01)
+    np.testing.assert_allclose(jnp.std(points, axis=0), [0.05, 0.05], rtol=0.15)
+    # After the design, tells fill generations again: popsize 2 completes one.
+    ask, tell = jax.jit(opt.ask), jax.jit(opt.tell)
+    for key in jax.random.split(jax.random.key(2), 2):
+        x, state = ask(key, state)
+        state = tell(state, x, _sphere(x))
+    assert int(state.generation) == 1
+
+
+def test_a_non_finite_design_value_never_becomes_the_mean():
+    opt = make_cmaes(2, 50, num_initial=4)
+    state = _tell_design(opt, DESIGN, [jnp.nan, jnp.inf, -1.0, -2.0])
+    np.testing.assert_array_equal(state.mean, DESIGN[2])
+    failed = _tell_design(opt, DESIGN, [jnp.nan, jnp.inf, -jnp.inf, jnp.nan])
+    np.testing.assert_array_equal(failed.mean, [0.5, 0.5])  # no finite point: the centre
+
+
+def test_the_design_asks_are_uniform_and_without_a_design_nothing_changes():
+    # Asked (not told) design points are uniform: spread over the cube, not at the centre.
+    opt = make_cmaes(2, 50, num_initial=3, sigma0=0.01)
+    state = opt.init(jax.random.key(0))
+    keys = jax.random.split(jax.random.key(3), 128)
+    points, _ = jax.jit(jax.vmap(opt.ask, in_axes=(0, None)))(keys, state)
+    assert float(jnp.min(jnp.std(points, axis=0))) > 0.2
+    # num_initial = 0: the first ask samples around the centre with sigma0.
+    plain = make_cmaes(2, 50, sigma0=0.01)
+    points, _ = jax.jit(jax.vmap(plain.ask, in_axes=(0, None)))(keys, plain.init(keys[0]))
+    np.testing.assert_allclose(jnp.mean(points, axis=0), [0.5, 0.5], atol=0.005)

@@ -102,7 +102,31 @@ def test_factory_rejects_bad_sizes(
 
 
 def test_registry_names() -> None:
-    assert NAMES == ("random", "bore-mlp", "bore-rf", "gp-homo", "gp-hetero", "tpe", "cmaes")
+    # The paper's methods first, in their old order (a method's index picks its random
+    # stream in a sweep); our variants appended.
+    paper = ("random", "bore-mlp", "bore-rf", "gp-homo", "gp-hetero", "tpe", "cmaes")
+    assert NAMES == (*paper, "bore-mlp-local", "bore-rf-cap")
+
+
+def test_a_told_initial_design_is_used_before_any_ask(compiled) -> None:
+    """The loop tells NUM_INITIAL design points, then asks: a model-based optimiser's
+    first ask depends on the design's values (it uses them), and stays in the cube."""
+    name, opt, ask, tell = compiled
+    design = jax.random.uniform(jax.random.key(5), (NUM_INITIAL, DIM))
+
+    def first_ask(values: jax.Array) -> np.ndarray:
+        state = opt.init(jax.random.key(6))
+        for x, g in zip(design, values, strict=True):
+            state = tell(state, x, g)
+        return np.asarray(ask(jax.random.key(7), state)[0])
+
+    a = first_ask(jax.vmap(quadratic)(design))
+    b = first_ask(-jax.vmap(quadratic)(design))
+    assert np.all(np.isfinite(a)) and np.all((a >= 0.0) & (a <= 1.0))
+    if name == "random":
+        np.testing.assert_array_equal(a, b)
+    else:
+        assert not np.array_equal(a, b), name
 
 
 def test_unknown_name_lists_valid_names() -> None:
@@ -117,9 +141,25 @@ def test_make_passes_options() -> None:
     assert isinstance(opt, Optimiser)
     with pytest.raises(ValueError, match="epochs"):
         make("bore-mlp", DIM, BUDGET, epochs=0)
+    with pytest.raises(ValueError, match="epochs"):  # forwarded through bore-mlp-local
+        make("bore-mlp-local", DIM, BUDGET, epochs=0)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_an_unknown_option_is_named_in_the_error(name):
     with pytest.raises(ValueError, match=f"unknown option 'bogus' for optimiser '{name}'"):
         make(name, 2, 10, bogus=1)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_option_is_listed_and_num_initial_among_them(name):
+    names = registry.option_names(name)
+    assert "num_initial" in names
+    assert len(set(names)) == len(names)
+
+
+def test_forwarded_options_are_listed():
+    # bore-mlp-local passes **options to bore-mlp, which passes them to make_bore.
+    names = registry.option_names("bore-mlp-local")
+    assert {"saturation", "epochs", "gamma_start", "min_distance"} <= set(names)
+    assert "classifier" not in names

@@ -29,6 +29,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from amppi.optim.base import check_int
+
 __all__ = ["Forest", "ForestConfig", "fit_forest", "forest_probability"]
 
 
@@ -48,9 +50,7 @@ class ForestConfig:
 
     def __post_init__(self) -> None:
         for name in ("num_trees", "depth", "num_candidates"):
-            value = getattr(self, name)
-            if int(value) < 1:
-                raise ValueError(f"{name} must be >= 1, got {value!r}")
+            check_int(name, getattr(self, name), 1)
 
 
 class Forest(NamedTuple):

@@ -24,6 +24,8 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array, Bool, Float
 
+from amppi.optim.base import check_int, check_positive
+
 __all__ = ["MLP", "MLPConfig", "fit_mlp", "mlp_logit"]
 
 Params = Any
@@ -46,13 +48,13 @@ class MLPConfig:
     learning_rate: float = 1e-3
 
     def __post_init__(self) -> None:
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+        if not self.hidden:
             raise ValueError(f"hidden must list positive layer widths, got {self.hidden!r}")
-        for name in ("epochs", "batch_size"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        if not self.learning_rate > 0:
-            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
+        for width in self.hidden:
+            check_int("hidden", width, 1)
+        check_int("epochs", self.epochs, 1)
+        check_int("batch_size", self.batch_size, 1)
+        check_positive("learning_rate", self.learning_rate)
 
 
 class MLP(nn.Module):
