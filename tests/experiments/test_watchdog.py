@@ -1,5 +1,7 @@
 """The stall watchdog's rule on injected clocks; its CPU source on this process's threads."""
 
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -105,30 +107,42 @@ def test_without_proc_the_process_time_stands_in(tmp_path):
     assert before <= clock() <= time.process_time()
 
 
+BURNER = """
+import threading, time
+from experiments.watchdog import ComputeCPUTime, StallWatchdog
+
+compute = ComputeCPUTime()
+done = threading.Event()
+
+def burn():
+    start = time.process_time()
+    deadline = time.monotonic() + 60.0  # a bound for a loaded machine
+    while time.process_time() - start < 0.5 and time.monotonic() < deadline:
+        sum(i * i for i in range(10_000))
+    done.set()
+
+wall = [0.0]
+dog = StallWatchdog(1.0, lambda idle: None, clock=lambda: wall[0], cpu_clock=compute)
+process_before, compute_before = time.process_time(), compute()
+burner = threading.Thread(target=burn)
+burner.start()
+done.wait()  # the caller blocks, spending no CPU, as in the hang
+burner.join()
+wall[0] = 2.0  # past the 1 s limit
+print(time.process_time() - process_before, compute() - compute_before, dog.stalled())
+"""
+
+
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
 def test_a_hung_run_is_stalled_while_another_thread_burns_cpu():
-    """Production's rule on real threads: the caller sleeps (as in a hung XLA call) while
-    another Python thread spends CPU; the process is busy, the computation idle."""
-    compute = ComputeCPUTime()
-    done = threading.Event()
-
-    def burn():
-        start = time.process_time()
-        deadline = time.monotonic() + 60.0  # a bound for a loaded machine, never reached idle
-        while time.process_time() - start < 0.5 and time.monotonic() < deadline:
-            sum(i * i for i in range(10_000))
-        done.set()
-
-    wall = [0.0]
-    dog = StallWatchdog(1.0, lambda idle: None, clock=lambda: wall[0], cpu_clock=compute)
-    process_before, compute_before = time.process_time(), compute()
-    burner = threading.Thread(target=burn)
-    burner.start()
-    done.wait()  # the caller blocks, spending no CPU, as in the hang
-    burner.join()
-    wall[0] = 2.0  # past the 1 s limit
-    # the process spent >= 0.5 s of CPU in 2 s: busy by the process's clock, which would
-    # never call this a stall; the computing threads spent none
-    assert time.process_time() - process_before >= 0.5 > 0.1 * wall[0]
-    assert compute() - compute_before < 0.1
-    assert dog.stalled() == 2.0
+    """Production's rule on real threads, in a fresh process (no XLA threads of other tests):
+    the caller sleeps, as in a hung XLA call, while another thread spends CPU."""
+    out = subprocess.run(
+        [sys.executable, "-c", BURNER], capture_output=True, text=True, timeout=120, check=True
+    )
+    process_s, compute_s, stalled = out.stdout.split()
+    # the process spent >= 0.5 s of CPU in 2 s of wall time: busy by the process's clock,
+    # which would never call this a stall; the computing thread spent next to none
+    assert float(process_s) >= 0.5 > 0.1 * 2.0
+    assert float(compute_s) < 0.1
+    assert stalled == "2.0"
