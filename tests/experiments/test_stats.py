@@ -1,0 +1,221 @@
+"""Figure 3's statistics: curves, bootstrap intervals, rank tests, claims (experiments/stats.py)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+
+from experiments import results, stats
+
+
+def _rows(cells: dict[tuple[str, str], np.ndarray]) -> list[dict]:
+    """Results rows (only the fields stats reads) from ``(system, method) -> (S, n)`` g."""
+    return [
+        {"system": system, "method": method, "seed": s, "iteration": t, "g": float(value)}
+        for (system, method), g in cells.items()
+        for s, seed_g in enumerate(np.atleast_2d(g))
+        for t, value in enumerate(seed_g)
+    ]
+
+
+def _table(text: str) -> list[list[str]]:
+    """The body rows of the first markdown table in ``text``, cells stripped."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return [[c.strip() for c in line.split("|")[1:-1]] for line in lines[start + 2 : end]]
+
+
+def test_end_point_and_area_equal_hand_computed_values_and_failed_g_is_left_out() -> None:
+    g = np.array([[1.0, 3.0, 5.0], [np.nan, 2.0, 4.0], [np.nan, np.nan, np.nan]])
+    cell = stats.seed_curves(_rows({("pendulum", "a"): g}))[("pendulum", "a")]
+    np.testing.assert_array_equal(cell.seeds, [0, 1, 2])
+    np.testing.assert_allclose(cell.curves[:2], [[1.0, 2.0, 3.0], [np.nan, 2.0, 3.0]])
+    assert np.isnan(cell.curves[2]).all()
+    np.testing.assert_allclose(stats.end_points(cell.curves), [3.0, 3.0, np.nan])
+    np.testing.assert_allclose(stats.areas(cell.curves), [2.0, 2.5, np.nan])  # (2 + 3) / 2
+
+    (summary,) = stats.rank_against_best(stats.seed_curves(_rows({("p", "a"): g})))["p"]
+    assert (summary.seeds, summary.end.n, summary.end.failed) == (3, 2, 1)
+    assert summary.end.mean == 3.0 and summary.auc.mean == 2.25
+    assert summary.end.low == summary.end.high == 3.0  # both finite seeds end at 3
+    assert _table(stats.markdown_table({"p": [summary]}))[0][2] == "3 (1 failed)"
+
+
+def test_missing_or_duplicate_rows_are_refused() -> None:
+    rows = _rows({("pendulum", "a"): np.ones((2, 3))})
+    with pytest.raises(ValueError, match="seed 1 has 2 of iterations 0..2"):
+        stats.seed_curves(rows[:-1])
+    with pytest.raises(ValueError, match="appears twice"):
+        stats.seed_curves([*rows, rows[0]])
+
+
+def test_the_interval_covers_the_true_mean_in_most_repetitions_and_narrows_with_seeds() -> None:
+    rng = np.random.default_rng(0)
+    true_mean, repetitions = 1.0, 200
+    covered = {10: 0, 40: 0}
+    width = {10: 0.0, 40: 0.0}
+    for _ in range(repetitions):
+        for n in covered:
+            values = rng.normal(true_mean, 2.0, n)
+            low, high = stats.bootstrap_interval(rng, values, resamples=1000)
+            covered[n] += bool(low <= true_mean <= high)
+            width[n] += (high - low) / repetitions
+    # Nominal 0.95; the percentile bootstrap under-covers a little with 10 seeds.
+    assert 0.85 <= covered[10] / repetitions <= 0.99
+    assert 0.88 <= covered[40] / repetitions <= 0.99
+    # Width ~ 1/sqrt(n): four times the seeds, about half the width.
+    assert 0.4 < width[40] / width[10] < 0.6
+
+
+def test_the_mean_curve_band_brackets_the_mean_and_is_deterministic() -> None:
+    g = np.random.default_rng(3).normal(0.0, 1.0, (10, 20))
+    cell = stats.seed_curves(_rows({("pendulum", "a"): g}))[("pendulum", "a")]
+    mean, low, high = stats.mean_curve_interval(cell, resamples=500, seed=7)
+    np.testing.assert_allclose(mean, cell.curves.mean(axis=0))
+    assert mean.shape == low.shape == high.shape == (20,)
+    assert np.all(low < mean) and np.all(mean < high)
+    again = stats.mean_curve_interval(cell, resamples=500, seed=7)
+    np.testing.assert_array_equal(again[1], low)
+    assert not np.array_equal(stats.mean_curve_interval(cell, resamples=500, seed=8)[1], low)
+
+
+def test_the_rank_test_separates_10_seeds_and_not_identical_distributions() -> None:
+    rng = np.random.default_rng(1)
+    good, bad = rng.normal(1.0, 0.3, 10), rng.normal(0.0, 0.3, 10)
+    assert stats.rank_test_p(good, bad) <= 0.05
+    assert stats.rank_test_p(bad, good) > 0.95
+    assert stats.rank_test_p(bad, good, higher_is_better=False) <= 0.05  # regrets
+    same_a, same_b = rng.normal(0.0, 1.0, 10), rng.normal(0.0, 1.0, 10)
+    assert stats.rank_test_p(same_a, same_b) > 0.05
+    assert stats.rank_test_p(same_a, same_a.copy()) > 0.05
+    # Three seeds against three: completely separated still gives p = 0.05, never below.
+    assert stats.min_attainable_p(3, 3) == pytest.approx(0.05)
+    assert stats.rank_test_p(np.array([10.0, 11, 12]), np.array([0.0, 1, 2])) == pytest.approx(0.05)
+    assert stats.min_attainable_p(10, 10) < 1e-5
+
+
+def _separated(seeds: int = 10) -> dict[str, list[stats.CellStats]]:
+    rng = np.random.default_rng(2)
+    n = 8
+    bore = rng.normal(-100.0, 5.0, (seeds, n))
+    cells = {
+        ("pendulum", "bore-mlp"): bore,
+        ("pendulum", "gp-homo"): rng.normal(-200.0, 5.0, (seeds, n)),
+        ("pendulum", "tpe"): bore - 0.01,  # tied: the same seeds, a hair behind
+    }
+    return stats.rank_against_best(stats.seed_curves(_rows(cells)), resamples=500)
+
+
+def test_the_table_is_sorted_by_end_point_with_the_best_marked() -> None:
+    ranked = _separated()
+    text = stats.markdown_table(ranked)
+    header = text.splitlines()[0]
+    assert header == (
+        "| system | method | seeds | end point mean [95 % CI] | AUC mean [95 % CI] "
+        "| p vs best (end) | p vs best (AUC) | P(beats best) |"
+    )
+    body = _table(text)
+    assert [row[1] for row in body] == ["**bore-mlp** (best)", "tpe", "gp-homo"]
+    assert body[0][5:] == ["—", "—", "—"]
+    means = []
+    for row in body:
+        match = re.fullmatch(r"(-?[\d.]+) \[(-?[\d.]+), (-?[\d.]+)\]", row[3])
+        assert match, row[3]
+        mean, low, high = map(float, match.groups())
+        assert low <= mean <= high
+        means.append(mean)
+    assert means == sorted(means, reverse=True)
+    assert float(body[2][5]) < 1e-4 and float(body[2][7]) == 0.0  # gp-homo far behind
+    assert float(body[1][5]) > 0.05 and 0.1 < float(body[1][7]) < 0.9  # tpe tied
+
+
+def test_a_claim_holds_is_reversed_or_is_not_shown() -> None:
+    ranked = _separated()
+    ahead = stats.claim(ranked, "pendulum", "bore-mlp", "gp-homo")
+    assert ahead.verdict == "holds" and ahead.p < 1e-4
+    assert ahead.low < ahead.difference < ahead.high and ahead.low > 80
+    assert ahead.rel_low > 0.4  # about +100 over |-200|
+    assert stats.claim(ranked, "pendulum", "gp-homo", "bore-mlp", "auc").verdict == "reversed"
+    assert stats.claim(ranked, "pendulum", "bore-mlp", "tpe").verdict == "not shown"
+    with pytest.raises(ValueError, match="metric"):
+        stats.claim(ranked, "pendulum", "bore-mlp", "tpe", metric="best")
+
+    three = _separated(seeds=3)
+    tiny = stats.claim(three, "pendulum", "bore-mlp", "gp-homo")
+    assert tiny.low > 0 and tiny.p == pytest.approx(0.05) and tiny.verdict == "not shown"
+    assert "out of reach of 3 vs 3 seeds" in stats.claims_table([tiny])
+
+
+def test_the_paper_claims_and_the_largest_gap_on_the_panda() -> None:
+    rng = np.random.default_rng(4)
+    cells = {}
+    for system, gap in (("pendulum", 10.0), ("panda_reach", 100.0)):
+        for method, mean in (("bore-mlp", -1000.0 + gap), ("gp-homo", -1000.0), ("tpe", -1000.0)):
+            cells[(system, method)] = rng.normal(mean, 3.0, (10, 5))
+    ranked = stats.rank_against_best(stats.seed_curves(_rows(cells)), resamples=500)
+    claims = stats.paper_claims(ranked, metrics=("end",))
+    assert {(c.system, c.ahead, c.behind) for c in claims} == {
+        (s, "bore-mlp", b) for s in ("pendulum", "panda_reach") for b in ("gp-homo", "tpe")
+    }
+    assert all(c.verdict == "holds" for c in claims)
+    assert stats.largest_gap(claims) == [("bore-mlp", "gp-homo", "end", "holds")]
+    assert stats.largest_gap(claims, system="pendulum") == [
+        ("bore-mlp", "gp-homo", "end", "reversed: larger on panda_reach")
+    ]
+
+
+def test_a_cells_interval_does_not_depend_on_the_other_cells() -> None:
+    g = np.random.default_rng(5).normal(0.0, 1.0, (5, 4))
+    alone = stats.rank_against_best(stats.seed_curves(_rows({("s", "a"): g})), resamples=300)
+    more = stats.rank_against_best(
+        stats.seed_curves(_rows({("s", "a"): g, ("s", "b"): g + 1.0})), resamples=300
+    )
+    (a_alone,) = alone["s"]
+    (a_more,) = [c for c in more["s"] if c.method == "a"]
+    assert (a_alone.end.low, a_alone.end.high) == (a_more.end.low, a_more.end.high)
+
+
+def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
+    rng = np.random.default_rng(6)
+    run = tmp_path / "run"
+    run.mkdir()
+    with (run / "results.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=results.COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        for method, mean in (("bore-mlp", -100.0), ("gp-homo", -150.0)):
+            for seed in range(3):
+                for iteration in range(4):
+                    g = float("nan") if (method, seed, iteration) == ("gp-homo", 0, 0) else mean
+                    writer.writerow(
+                        {
+                            "system": "pendulum",
+                            "method": method,
+                            "seed": seed,
+                            "iteration": iteration,
+                            "g": g + rng.normal(0.0, 1.0),
+                            "g_std": 1.0,
+                            "x": json.dumps([0.5]),
+                            "phi": json.dumps({"temperature": 0.1}),
+                            "psi": json.dumps({"length_mean": 1.0}),
+                            "nonfinite_rollouts": 0,
+                            "kept_plan_steps": 0,
+                            "elapsed_s": 1.0,
+                        }
+                    )
+    out = tmp_path / "stats.md"
+    stats.main([str(run), "--out", str(out), "--resamples", "200"])
+    text = out.read_text()
+    assert "results.csv` (24 rows, sha256 " in text
+    assert "3 vs 3 seeds: 0.05" in text
+    body = _table(text)
+    assert [row[1] for row in body] == ["**bore-mlp** (best)", "gp-homo"]
+    assert body[1][5] == "0.05"
+    assert "| pendulum | bore-mlp ahead of gp-homo | end | 3 vs 3 |" in text
+    assert "## The largest gap on panda_reach" in text
+    with pytest.raises(SystemExit, match="error: .*results.csv"):
+        stats.main([str(tmp_path / "missing"), "--out", str(out)])
