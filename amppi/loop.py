@@ -24,10 +24,16 @@ from amppi.envs.base import Task
 from amppi.optim.base import Optimiser
 
 __all__ = [
+    "ChunkedRun",
     "EvalConfig",
     "EvalMetrics",
+    "RunCarry",
     "RunResult",
+    "INITIAL_DESIGNS",
+    "concatenate",
     "decode",
+    "design_size",
+    "make_chunked_run",
     "make_controller",
     "make_evaluate",
     "make_run",
@@ -163,6 +169,183 @@ class RunResult(NamedTuple):
     kept_plan_steps: Int[Array, "M n"]
 
 
+class RunCarry(NamedTuple):
+    """Everything a run needs to go on from iteration ``iteration`` (a pytree of arrays).
+
+    Attributes:
+        states: the ``M`` optimisers' states, in the order of ``optimisers``.
+        ask_keys: ``(M,)`` typed keys; optimiser ``m`` asks with ``fold_in(ask_keys[m], t)``.
+        eval_key: ``()`` typed key; iteration ``t`` evaluates with ``fold_in(eval_key, t)``.
+        iteration: ``()`` int32, the iterations done (the next one's index).
+    """
+
+    states: tuple[Any, ...]
+    ask_keys: Array
+    eval_key: Array
+    iteration: Int[Array, ""]
+
+
+class ChunkedRun(NamedTuple):
+    """A run of Algorithm 3 in resumable chunks (pure functions; vmap them over seeds).
+
+    Attributes:
+        init: ``init(key) -> (carry, history)``: the optimisers' initial states and,
+            where there is an initial design, its ``design_size`` evaluations told to
+            every optimiser; ``history`` holds those iterations, ``(M, design_size, ...)``.
+        advance: ``advance(carry, n) -> (carry, history)``: the next ``n`` (static)
+            lock-step iterations as one ``lax.scan``; ``history`` is ``(M, n, ...)``.
+        design_size: the iterations ``init`` covers (the same rows for every method).
+        iterations: the run's total, ``design_size`` + the iterations left to ``advance``.
+    """
+
+    init: Callable[[Array], tuple[RunCarry, RunResult]]
+    advance: Callable[[RunCarry, int], tuple[RunCarry, RunResult]]
+    design_size: int
+    iterations: int
+
+
+INITIAL_DESIGNS = ("uniform", "worst")
+DESIGN_STREAM = 0x7FFFFFFF  # fold_in(run key, this) draws the initial design
+
+
+def design_size(num_initial: int, initial_design: str = "uniform") -> int:
+    """The iterations an initial design takes: ``num_initial`` points, or 1 for ``worst``.
+
+    Raises:
+        ValueError: ``num_initial`` is not an int >= 0, or ``initial_design`` is not one of
+            :data:`INITIAL_DESIGNS`.
+    """
+    if isinstance(num_initial, bool) or not isinstance(num_initial, int) or num_initial < 0:
+        raise ValueError(f"num_initial must be an int >= 0, got {num_initial!r}")
+    if initial_design not in INITIAL_DESIGNS:
+        raise ValueError(
+            f"initial_design must be one of {', '.join(INITIAL_DESIGNS)}, got {initial_design!r}"
+        )
+    return min(num_initial, 1) if initial_design == "worst" else num_initial
+
+
+def concatenate(histories: Sequence[RunResult], axis: int = 1) -> RunResult:
+    """Join the histories of consecutive chunks along the iteration ``axis``."""
+    return jax.tree.map(lambda *parts: jnp.concatenate(parts, axis=axis), *histories)
+
+
+def make_chunked_run(
+    task: Task,
+    optimisers: Sequence[Optimiser],
+    method_ids: Sequence[int],
+    iterations: int,
+    config: EvalConfig = EvalConfig(),
+    on_iteration: Callable[[Array], None] | None = None,
+    num_initial: int = 0,
+    initial_design: str = "uniform",
+) -> ChunkedRun:
+    """Build the outer loop of Algorithm 3 as ``init`` and ``advance`` (see :func:`make_run`).
+
+    A run split into chunks, ``init`` then ``advance(·, n_1)``, ``advance(·, n_2)``, ...
+    with ``sum(n_i) = iterations - design_size``, gives bit for bit the history of
+    :func:`make_run`'s ``run``: iteration ``t``'s keys depend only on ``t`` and the carry.
+
+    The initial design (``num_initial > 0``) is one per seed, the same for every method:
+    ``num_initial`` uniform points of ``[0, 1]^d`` drawn from ``fold_in(key,
+    DESIGN_STREAM)`` (so independent of which methods run), evaluated once in one
+    batched call and told to every optimiser before its first ask; build each optimiser
+    with ``num_initial=design_size(num_initial, initial_design)`` so that its own uniform
+    phase is not repeated.
+
+    - ``uniform``: point ``t`` is iteration ``t``, evaluated with iteration ``t``'s key
+      ``fold_in(eval_key, t)`` (what any method asking it at ``t`` would get under
+      common random numbers); the asks start at iteration ``num_initial``.
+    - ``worst``: the paper's Figure 3 ("each method started at a point with minimum
+      expected cumulative reward"), read as: the same ``num_initial`` points are
+      evaluated under iteration 0's key, and only the one with the lowest finite g (the
+      first if none is finite) is told, as iteration 0; every method starts from that
+      single worst point and asks from iteration 1. The other points' evaluations are
+      spent only to find it and are not part of the history.
+    """
+    if len(optimisers) != len(method_ids) or not optimisers:
+        raise ValueError(
+            f"need one method id per optimiser, got {len(optimisers)} optimisers and "
+            f"{len(method_ids)} ids"
+        )
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
+        raise ValueError(f"iterations must be an int >= 0, got {iterations!r}")
+    told_count = design_size(num_initial, initial_design)
+    if told_count > iterations:
+        raise ValueError(
+            f"the initial design takes {told_count} iterations, more than iterations={iterations}"
+        )
+    evaluate = make_evaluate(task, config)
+    ids = tuple(int(i) for i in method_ids)
+    dim = task.space.ndim
+
+    def evaluate_unit(key: Array, x: Float[Array, " d"]):
+        g, metrics = evaluate(key, *decode(task, x))
+        return RunResult(
+            x, g, jnp.std(metrics.returns), metrics.nonfinite_rollouts, metrics.kept_plan_steps
+        )
+
+    def evaluate_design(key: Array, eval_key: Array) -> RunResult:
+        """The told design points and their values, ``(told_count, ...)``."""
+        points = jax.random.uniform(jax.random.fold_in(key, DESIGN_STREAM), (num_initial, dim))
+        if initial_design == "uniform":
+            keys = jax.vmap(lambda t: jax.random.fold_in(eval_key, t))(jnp.arange(num_initial))
+            return jax.vmap(evaluate_unit)(keys, points)
+        evaluated = jax.vmap(evaluate_unit, in_axes=(None, 0))(
+            jax.random.fold_in(eval_key, 0), points
+        )
+        worst = jnp.argmin(jnp.where(jnp.isfinite(evaluated.g), evaluated.g, jnp.inf))
+        return jax.tree.map(lambda a: a[worst][None], evaluated)
+
+    def tell_all(opt: Optimiser, state, told: RunResult):
+        return jax.lax.scan(lambda s, xg: (opt.tell(s, *xg), None), state, (told.x, told.g))[0]
+
+    def init(key: Array) -> tuple[RunCarry, RunResult]:
+        eval_key, methods_key = jax.random.split(key)
+        init_keys, ask_keys = zip(
+            *(jax.random.split(jax.random.fold_in(methods_key, i)) for i in ids), strict=True
+        )
+        states = tuple(opt.init(k) for opt, k in zip(optimisers, init_keys, strict=True))
+        carry = RunCarry(states, jnp.stack(ask_keys), eval_key, jnp.zeros((), jnp.int32))
+        if told_count == 0:
+            m = len(ids)
+            no_rows = RunResult(
+                jnp.zeros((m, 0, dim)),
+                jnp.zeros((m, 0)),
+                jnp.zeros((m, 0)),
+                jnp.zeros((m, 0), jnp.int32),
+                jnp.zeros((m, 0), jnp.int32),
+            )
+            return carry, no_rows
+        told = evaluate_design(key, eval_key)
+        states = tuple(tell_all(o, s, told) for o, s in zip(optimisers, states, strict=True))
+        carry = carry._replace(states=states, iteration=jnp.asarray(told_count, jnp.int32))
+        return carry, jax.tree.map(lambda a: jnp.broadcast_to(a, (len(ids), *a.shape)), told)
+
+    def advance(carry: RunCarry, n: int) -> tuple[RunCarry, RunResult]:
+        def iteration(carry: RunCarry, _):
+            t = carry.iteration
+            asked = [
+                opt.ask(jax.random.fold_in(carry.ask_keys[m], t), s)
+                for m, (opt, s) in enumerate(zip(optimisers, carry.states, strict=True))
+            ]
+            xs = jnp.stack([x for x, _ in asked])
+            evaluated = jax.vmap(evaluate_unit, in_axes=(None, 0))(
+                jax.random.fold_in(carry.eval_key, t), xs
+            )
+            states = tuple(
+                opt.tell(s, x, gm)
+                for opt, (x, s), gm in zip(optimisers, asked, evaluated.g, strict=True)
+            )
+            if on_iteration is not None:
+                jax.debug.callback(on_iteration, t)
+            return carry._replace(states=states, iteration=t + 1), evaluated
+
+        carry, history = jax.lax.scan(iteration, carry, None, length=n)
+        return carry, jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # (n, M) -> (M, n)
+
+    return ChunkedRun(init, advance, told_count, iterations)
+
+
 def make_run(
     task: Task,
     optimisers: Sequence[Optimiser],
@@ -170,6 +353,8 @@ def make_run(
     iterations: int,
     config: EvalConfig = EvalConfig(),
     on_iteration: Callable[[Array], None] | None = None,
+    num_initial: int = 0,
+    initial_design: str = "uniform",
 ) -> Callable[[Array], RunResult]:
     """Build ``run(key) -> RunResult``: the outer loop of Algorithm 3 as one ``lax.scan``.
 
@@ -179,6 +364,8 @@ def make_run(
     method_ids[m])`` and the evaluation key of iteration ``t`` is shared by all
     optimisers (common random numbers), so a method's results do not depend on
     which other methods run beside it. vmap ``run`` over keys for seeds.
+    ``run`` is :func:`make_chunked_run`'s ``init`` and one ``advance`` over every
+    iteration; a long run goes chunk by chunk through that pair instead.
 
     Args:
         task: the system and its Table 1 settings.
@@ -188,43 +375,17 @@ def make_run(
         config: evaluation sizes (defaults: the task's).
         on_iteration: optional host callback given the iteration index after each
             iteration (progress bars, timestamps); it is a ``jax.debug.callback``.
+            The initial design's iterations do not call it.
+        num_initial, initial_design: one initial design per seed for every method
+            (see :func:`make_chunked_run`); ``0``: none, each optimiser starts alone.
     """
-    if len(optimisers) != len(method_ids) or not optimisers:
-        raise ValueError(
-            f"need one method id per optimiser, got {len(optimisers)} optimisers and "
-            f"{len(method_ids)} ids"
-        )
-    evaluate = make_evaluate(task, config)
-    ids = tuple(int(i) for i in method_ids)
-
-    def evaluate_unit(key: Array, x: Float[Array, " d"]):
-        g, metrics = evaluate(key, *decode(task, x))
-        return g, jnp.std(metrics.returns), metrics.nonfinite_rollouts, metrics.kept_plan_steps
+    chunks = make_chunked_run(
+        task, optimisers, method_ids, iterations, config, on_iteration, num_initial, initial_design
+    )
 
     def run(key: Array) -> RunResult:
-        eval_key, methods_key = jax.random.split(key)
-        init_keys, ask_keys = zip(
-            *(jax.random.split(jax.random.fold_in(methods_key, i)) for i in ids), strict=True
-        )
-        states = tuple(opt.init(k) for opt, k in zip(optimisers, init_keys, strict=True))
-
-        def iteration(states, t):
-            asked = [
-                opt.ask(jax.random.fold_in(k, t), s)
-                for opt, k, s in zip(optimisers, ask_keys, states, strict=True)
-            ]
-            xs = jnp.stack([x for x, _ in asked])
-            g, g_std, nonfinite, kept = jax.vmap(evaluate_unit, in_axes=(None, 0))(
-                jax.random.fold_in(eval_key, t), xs
-            )
-            states = tuple(
-                opt.tell(s, x, gm) for opt, (x, s), gm in zip(optimisers, asked, g, strict=True)
-            )
-            if on_iteration is not None:
-                jax.debug.callback(on_iteration, t)
-            return states, RunResult(xs, g, g_std, nonfinite, kept)
-
-        _, history = jax.lax.scan(iteration, states, jnp.arange(iterations))
-        return jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # (n, M) -> (M, n)
+        carry, design = chunks.init(key)
+        _, history = chunks.advance(carry, chunks.iterations - chunks.design_size)
+        return concatenate([design, history])
 
     return run

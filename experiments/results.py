@@ -3,14 +3,16 @@
 Every file is written atomically (a temporary file in the same folder, fsync, then
 ``os.replace``), so an interrupted sweep leaves either the old file or the new one,
 never half of one. A cell file that exists and validates is finished; resume skips
-it. A cell file that does not validate raises :class:`ResultsError` naming the file
-and what is wrong, and is never dropped silently.
+it. Beside each cell's CSV, ``seed<k>.json`` records the settings it was computed
+under (written first: a CSV without it predates the records and is refused). A cell
+file that does not validate raises :class:`ResultsError` naming the file and what is
+wrong, and is never dropped silently.
 
 Columns: system, method, seed, iteration, g (the mean episode return), g_std (the
 std of the episode returns), x (the unit-cube point, JSON list), phi and psi (JSON
 objects of the named values), nonfinite_rollouts, kept_plan_steps, elapsed_s
-(seconds since the start of the batched run when this iteration finished; lock-step
-methods and vmapped seeds share it).
+(run seconds, compilation excluded and summed over the processes of a resumed run,
+when this iteration finished; lock-step methods and vmapped seeds share it).
 """
 
 from __future__ import annotations
@@ -30,7 +32,10 @@ __all__ = [
     "merge_cells",
     "read_cell",
     "read_results",
+    "read_settings",
+    "settings_path",
     "write_atomic",
+    "write_atomic_bytes",
     "write_cell",
 ]
 
@@ -57,11 +62,16 @@ class ResultsError(RuntimeError):
 
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename."""
+    write_atomic_bytes(path, text.encode())
+
+
+def write_atomic_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file, fsync and a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=path.parent)
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -82,6 +92,11 @@ def cell_path(out_dir: Path, system: str, method: str, seed: int) -> Path:
     return out_dir / "cells" / system / method / f"seed{seed}.csv"
 
 
+def settings_path(cell: Path) -> Path:
+    """The JSON record of the settings a cell was computed under, beside its CSV."""
+    return cell.with_suffix(".json")
+
+
 def _to_csv(rows: Iterable[dict]) -> str:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
@@ -93,8 +108,25 @@ def _to_csv(rows: Iterable[dict]) -> str:
     return buffer.getvalue()
 
 
-def write_cell(path: Path, rows: Sequence[dict]) -> None:
+def write_cell(path: Path, rows: Sequence[dict], settings: dict) -> None:
+    """Write a finished cell: its settings record first, then its rows (which finish it)."""
+    write_atomic(settings_path(path), json.dumps(settings, indent=1, sort_keys=True) + "\n")
     write_atomic(path, _to_csv(rows))
+
+
+def read_settings(cell: Path) -> dict:
+    """The settings record of a finished cell; :class:`ResultsError` if missing or corrupt."""
+    path = settings_path(cell)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ResultsError(
+            f"{cell}: no settings record ({path.name}), so what it was computed under is "
+            "unknown (it predates settings records); delete it to recompute it, or use "
+            "another --out"
+        ) from None
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise ResultsError(f"{path}: cannot be read ({error}); delete it and {cell.name}") from None
 
 
 def _parse_row(path: Path, line: int, raw: dict) -> dict:

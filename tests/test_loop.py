@@ -5,7 +5,8 @@ import numpy as np
 
 from amppi.distributions import GammaParams
 from amppi.envs import make
-from amppi.loop import EvalConfig, decode, make_evaluate
+from amppi.loop import EvalConfig, concatenate, decode, make_chunked_run, make_evaluate, make_run
+from amppi.optim import registry
 
 
 def test_decode_maps_the_cube_to_table_1_ranges():
@@ -52,3 +53,58 @@ def decode_values(temperature, noise_std, length):
         MPPIParams(jnp.asarray(temperature), jnp.asarray(noise_std)),
         GammaParams(jnp.array([length]), jnp.array([0.01])),
     )
+
+
+def test_a_run_in_chunks_equals_the_uninterrupted_run_bit_for_bit():
+    task = make("pendulum")
+    config = EvalConfig(num_samples=16, horizon=5, num_episodes=2, episode_length=10)
+    optimisers = [registry.make("random", 4, 4), registry.make("cmaes", 4, 4)]
+    keys = jnp.stack([jax.random.key(0), jax.random.key(1)])
+    whole = jax.jit(jax.vmap(make_run(task, optimisers, [0, 6], 4, config)))(keys)
+
+    chunks = make_chunked_run(task, optimisers, [0, 6], 4, config)
+    carry, design = jax.jit(jax.vmap(chunks.init))(keys)
+    advance = jax.jit(jax.vmap(lambda c: chunks.advance(c, 2)))
+    carry, first = advance(carry)
+    assert carry.iteration.tolist() == [2, 2]
+    host = jax.device_get(carry)  # a resume starts from host arrays, keys as their data
+    host = host._replace(
+        ask_keys=jax.random.wrap_key_data(jax.random.key_data(host.ask_keys)),
+        eval_key=jax.random.wrap_key_data(jax.random.key_data(host.eval_key)),
+    )
+    carry, second = advance(host)
+    chunked = concatenate([design, first, second], axis=2)
+    assert chunked.g.shape == whole.g.shape == (2, 2, 4)
+    for field in whole._fields:
+        np.testing.assert_array_equal(getattr(chunked, field), getattr(whole, field))
+    assert len(set(np.asarray(whole.g).ravel().tolist())) == whole.g.size
+
+
+def test_every_method_of_a_seed_starts_from_the_same_initial_design():
+    """uniform: 3 shared design iterations, then each method's own asks; the design does not
+    depend on which methods run. worst: one of those points, the lowest of g under
+    iteration 0's key (so at most the uniform design's point 0), is iteration 0 for all."""
+    task = make("pendulum")
+    config = EvalConfig(num_samples=16, horizon=5, num_episodes=2, episode_length=10)
+    key = jax.random.key(4)
+
+    def history(names, num_initial, initial_design):
+        told = 1 if initial_design == "worst" else num_initial
+        optimisers = [registry.make(n, 4, 5, num_initial=told) for n in names]
+        ids = [registry.NAMES.index(n) for n in names]
+        run = make_run(task, optimisers, ids, 5, config, None, num_initial, initial_design)
+        return jax.jit(run)(key)
+
+    both = history(("random", "cmaes"), 3, "uniform")
+    alone = history(("cmaes",), 3, "uniform")
+    for field in both._fields:
+        shared = np.asarray(getattr(both, field))[:, :3]
+        np.testing.assert_array_equal(shared[0], shared[1])
+        np.testing.assert_array_equal(shared[1], np.asarray(getattr(alone, field))[0, :3])
+    assert not np.array_equal(both.x[0, 3:], both.x[1, 3:])
+
+    worst = history(("random", "cmaes"), 3, "worst")
+    np.testing.assert_array_equal(worst.x[0, 0], worst.x[1, 0])
+    assert any(np.array_equal(worst.x[0, 0], point) for point in np.asarray(both.x[0, :3]))
+    assert float(worst.g[0, 0]) <= float(both.g[0, 0])
+    assert not np.array_equal(worst.x[0, 1], worst.x[1, 1])

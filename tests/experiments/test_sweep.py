@@ -12,6 +12,7 @@ TINY = dict(
     methods=("random",),
     seeds=2,
     iterations=3,
+    num_initial=1,
     num_episodes=2,
     episode_length=15,
     progress=False,
@@ -70,10 +71,23 @@ def test_corrupt_cell_is_reported_not_dropped(tmp_path):
         (["--methods", "random,random"], "lists a name twice"),
         (["--executor", "ray"], "--executor ray needs --address"),
         (["--executor", "dask"], "invalid choice: 'dask'"),
+        (
+            ["--methods", "bore-mlp", "--set", "bore-mlp.epochs=abc"],
+            "error: bore-mlp (--set bore-mlp.epochs='abc'): epochs must be an int >= 1",
+        ),
+        (["--methods", "cmaes", "--set", "cmaes.sigma=1"], "unknown option 'sigma'"),
+        (["--chunk-iterations", "0"], "--chunk-iterations must be an integer >= 1"),
+        (["--time-budget", "-1"], "--time-budget must be > 0 seconds"),
+        (["--iterations", "4"], "--num-initial must be between 0 and --iterations (4), got 5"),
+        (["--num-initial", "-1"], "--num-initial must be between 0 and --iterations"),
+        (["--set", "random.num_initial=2"], "set its size with --num-initial"),
+        (["--initial-design", "best"], "invalid choice: 'best'"),
     ],
 )
 def test_cli_errors_name_the_problem(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_info:
         parse_args(argv)
     assert exit_info.value.code == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("python -m")

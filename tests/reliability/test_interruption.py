@@ -1,6 +1,7 @@
-"""SIGKILL a sweep at three moments; the rerun loses no cell, duplicates none, leaves no temp files.
+"""SIGKILL a sweep at four moments; the rerun loses no cell, duplicates none, leaves no temp files.
 
-A run that stalls restarts itself through the watchdog and ends with the same rows.
+A run that stalls restarts itself through the watchdog and ends with the same rows; a
+run stopped by ``--time-budget`` exits with its status and resumes from its checkpoint.
 
 Faults are injected from outside the package: a driver process patches a function so
 that it kills its own process with SIGKILL at a chosen moment, then runs the sweep.
@@ -13,12 +14,13 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from experiments import results
+from experiments import checkpoint, results, sweep
 
 ARGS = (
-    "--systems pendulum --methods random --seeds 4 --iterations 3 --num-episodes 2 "
+    "--systems pendulum --methods random --seeds 4 --iterations 3 --num-initial 1 --num-episodes 2 "
     "--episode-length 15 --no-progress"
 ).split()
 REPO = Path(__file__).resolve().parents[2]
@@ -43,11 +45,19 @@ DRIVER = textwrap.dedent(
         target = 3 if moment == "mid-cell-write" else 5  # 4 cells, then results.csv
         real_replace = os.replace
         def replace(src, dst):
-            calls["replace"] += 1
+            calls["replace"] += str(dst).endswith(".csv")
             if calls["replace"] == target:
                 die()  # the temporary file is written and fsynced, the rename never happens
             real_replace(src, dst)
         results.os.replace = replace
+    elif moment == "mid-chunk":  # inside the chunk of iteration 2, after its first iteration
+        import numpy as np
+        progress = sweep._Progress.__call__
+        def killed(self, t):
+            if 2 in np.atleast_1d(np.asarray(t)):
+                die()
+            progress(self, t)
+        sweep._Progress.__call__ = killed
     elif moment == "stall":  # the compiled run hangs in iteration 1, as jaxlib's CPU runtime can
         import time
         import numpy as np
@@ -103,6 +113,35 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(moment, tmp_path, refe
     keys = [(r["method"], r["seed"], r["iteration"]) for r in rows_without_time(tmp_path)]
     assert len(keys) == len(set(keys)) == 4 * 3
     assert json.loads((tmp_path / "manifest.json").read_text())["config"]["seeds"] == 4
+
+
+def test_a_time_budget_stop_and_a_kill_mid_chunk_lose_no_finished_chunk(tmp_path, reference):
+    """Chunks of one iteration: the budget stops after the initial design, iteration 0
+    (status 3); a kill inside iteration 2's chunk leaves the checkpoint of iterations 0-1;
+    the same command finishes."""
+    budgeted = ["--chunk-iterations", "1", "--time-budget", "1e-9"]
+    stopped = run_driver("none", tmp_path, *budgeted)
+    assert stopped.returncode == sweep.EXIT_TIME_BUDGET, stopped.stderr
+    assert "stopped after iteration 1 of 3" in stopped.stderr
+    assert "Rerun the same command to resume" in stopped.stderr
+    assert "--time-budget 1e-9" in stopped.stderr.splitlines()[-1]
+    path = tmp_path / "checkpoints" / "pendulum.npz"
+    assert checkpoint.read_manifest(path)["iteration"] == 1
+
+    killed = run_driver("mid-chunk", tmp_path, "--chunk-iterations", "1")
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    assert checkpoint.read_manifest(path)["iteration"] == 2
+    with np.load(path) as saved:  # the two finished chunks, seeds x methods x iterations
+        g = saved["history.g"]
+    assert g.shape == (4, 1, 2)
+    expected = [[r["g"] for r in reference if r["seed"] == s][:2] for s in range(4)]
+    np.testing.assert_array_equal(g[:, 0], expected)
+    assert not (tmp_path / "cells").exists()
+
+    finished = run_driver("none", tmp_path, *budgeted)  # the command that stopped, again
+    assert finished.returncode == 0, finished.stderr
+    assert rows_without_time(tmp_path) == reference
+    assert not path.exists()
 
 
 def test_a_stalled_run_restarts_itself_and_resumes(tmp_path, reference):
