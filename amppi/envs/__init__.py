@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import importlib
+from types import ModuleType
 
 from amppi.envs.base import Env, Task
 
-__all__ = ["NAMES", "Env", "Task", "make"]
+__all__ = ["MJX_SYSTEMS", "NAMES", "Env", "Task", "make", "solver_settings"]
 
 # name -> module under amppi.envs that defines ``make_task(**overrides) -> Task``
 _MODULES = {
@@ -16,11 +17,55 @@ _MODULES = {
     "panda_reach": "panda_reach",
 }
 NAMES = tuple(_MODULES)
+# systems stepped by MJX's constraint solver: their make_task takes ``solver=``
+MJX_SYSTEMS = ("half_cheetah", "fetch_reach")
 
 
-def make(name: str, **overrides) -> Task:
-    """The task ``name`` with Table 1's settings; ``overrides`` replace Task fields."""
+def _module(name: str) -> ModuleType:
     if name not in _MODULES:
         raise ValueError(f"unknown system {name!r}; valid names: {', '.join(NAMES)}")
-    module = importlib.import_module(f"amppi.envs.{_MODULES[name]}")
-    return module.make_task(**overrides)
+    return importlib.import_module(f"amppi.envs.{_MODULES[name]}")
+
+
+def make(name: str, solver: object = None, **overrides) -> Task:
+    """The task ``name`` with Table 1's settings; ``overrides`` replace Task fields.
+
+    Args:
+        name: one of :data:`NAMES`.
+        solver: for an MJX system (:data:`MJX_SYSTEMS`), a preset name of its module's
+            ``SOLVERS`` (``"default"``: the model's own solver; ``"fast"``: the chosen
+            cheaper setting) or a :class:`~amppi.envs.mjx_common.SolverSettings`;
+            ``None`` takes the module's ``SOLVER``. Other systems accept only ``None``.
+        overrides: :class:`Task` fields to replace.
+
+    Raises:
+        ValueError: for an unknown system, a solver for a system without MJX, or an
+            unknown solver name.
+    """
+    module = _module(name)
+    if solver is None:
+        return module.make_task(**overrides)
+    if name not in MJX_SYSTEMS:
+        raise ValueError(
+            f"system {name!r} has no MJX solver; solver= applies to {', '.join(MJX_SYSTEMS)}"
+        )
+    return module.make_task(solver=solver, **overrides)
+
+
+def solver_settings(name: str, solver: object = None) -> dict | None:
+    """The resolved solver options of system ``name`` under ``solver`` (as :func:`make`).
+
+    For manifests: ``{"preset", "solver", "iterations", "ls_iterations", "tolerance"}``,
+    or ``None`` for a system without MJX (which accepts only ``solver=None``).
+    """
+    module = _module(name)
+    if name not in MJX_SYSTEMS:
+        if solver is not None:
+            raise ValueError(f"system {name!r} has no MJX solver")
+        return None
+    from amppi.envs import mjx_common
+
+    choice = module.SOLVER if solver is None else solver
+    settings = mjx_common.resolve_solver(choice, module.SOLVERS)
+    preset = choice if isinstance(choice, str) else None
+    return {"preset": preset, **mjx_common.solver_options(module.load_model(settings))}

@@ -65,6 +65,8 @@ from amppi.envs import mjx_common
 from amppi.envs.base import Env, Task
 
 __all__ = [
+    "SOLVER",
+    "SOLVERS",
     "SUBSTEPS",
     "FetchReachConfig",
     "initial_data",
@@ -83,6 +85,25 @@ SETUP_STEPS = 10
 FINGERS = ("robot0:r_gripper_finger_joint", "robot0:l_gripper_finger_joint")
 _XML = ("gymnasium_robotics", "envs/assets/fetch/reach.xml")
 
+SOLVERS = {
+    "default": mjx_common.DEFAULT_SOLVER,
+    "fast": mjx_common.SolverSettings(iterations=4, ls_iterations=6),
+}
+"""The solver presets: ``"default"`` is the XML's Newton solver (100 iterations, 50 line-search
+steps); ``"fast"`` (:data:`SOLVER`) is the cheapest setting measured to match it.
+
+Chosen by measurement (issue 15). Cost, one H200, one batched ``mjx.step`` at the sweep's
+batch 840: default 2.34 ms, 4 / 6 1.03 ms, 1 / 4 0.56 ms. C MuJoCo (float64, random mocap
+actions from the fixed start, median of the largest grip-site difference from the default
+after 1 / 5 / 15 / 35 control steps): 1 % more damping 1.7e-6 / 4.0e-6 / 8.5e-6 / 2.0e-5 m;
+4 / 6 and 2 / 4 exactly 0; 1 / 4 1.1e-6 / 1.2e-3 / 2.0e-3 / 3.8e-3 m and 1 / 2 up to 6.3e-4
+m (a model error over one horizon 100x that of 1 % damping). MJX closed loop: an earlier
+session's 10-step episodes at 4 / 6 returned the default's values to the last digit (CPU,
+20.5 s against 24.7 s). 2 / 4 matches in C but its MJX closed loop was not measured, so
+the preset stays at the measured 4 / 6.
+"""
+SOLVER = "fast"
+
 
 @dataclass(frozen=True)
 class FetchReachConfig:
@@ -95,9 +116,13 @@ class FetchReachConfig:
     goal_offset: tuple[float, float, float] = (0.10, -0.10, 0.10)
 
 
-def load_model() -> mujoco.MjModel:
-    """``reach.xml`` as MJX runs it: contacts disabled and the mocap weld's pose reset."""
-    model = mjx_common.load_model(*_XML)
+def load_model(solver: str | mjx_common.SolverSettings = SOLVER) -> mujoco.MjModel:
+    """``reach.xml`` as MJX runs it: contacts disabled and the mocap weld's pose reset.
+
+    Args:
+        solver: a name in :data:`SOLVERS` or explicit settings, set on ``model.opt``.
+    """
+    model = mjx_common.resolve_solver(solver, SOLVERS).apply(mjx_common.load_model(*_XML))
     mjx_common.disable_contacts(model)
     # gymnasium-robotics' reset_mocap_welds: zero anchor and relative position, quat[0] = 1.
     for eq in np.flatnonzero(model.eq_type == int(mujoco.mjtEq.mjEQ_WELD)):
@@ -127,9 +152,17 @@ def initial_data(model: mujoco.MjModel) -> mujoco.MjData:
     return data
 
 
-def make_env(config: FetchReachConfig = FetchReachConfig()) -> Env:
-    """The FetchReach :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``."""
-    mj_model = load_model()
+def make_env(
+    config: FetchReachConfig = FetchReachConfig(),
+    solver: str | mjx_common.SolverSettings = SOLVER,
+) -> Env:
+    """The FetchReach :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``.
+
+    ``solver`` (a name in :data:`SOLVERS` or explicit settings) sets the model's
+    constraint solver for every substep; the fixed start state
+    (:func:`initial_data`) is computed by C MuJoCo under the same settings.
+    """
+    mj_model = load_model(solver)
     mj_data = initial_data(mj_model)
     grip = mj_model.site("robot0:grip").id
     gripper = mj_model.body("robot0:gripper_link").id
@@ -165,11 +198,16 @@ def make_env(config: FetchReachConfig = FetchReachConfig()) -> Env:
     return Env(reset=reset, step=step, reward=reward, observe=observe)
 
 
-def make_task(**overrides) -> Task:
-    """FetchReach with Table 1's settings: T = 12, M = 3, n_e = 10 (section 5.4), 200 steps."""
+def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:
+    """FetchReach with Table 1's settings: T = 12, M = 3, n_e = 10 (section 5.4), 200 steps.
+
+    Args:
+        solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
+        overrides: :class:`~amppi.envs.base.Task` fields to replace.
+    """
     task = Task(
         name="fetch_reach",
-        env=make_env(),
+        env=make_env(solver=solver),
         action_low=(-1.0,) * ACTION_DIM,
         action_high=(1.0,) * ACTION_DIM,
         theta_names=("damping_scale",),

@@ -45,11 +45,43 @@ from mujoco import mjx
 from amppi.envs import mjx_common
 from amppi.envs.base import Env, Task
 
-__all__ = ["SUBSTEPS", "HalfCheetahConfig", "load_model", "make_env", "make_task"]
+__all__ = [
+    "SOLVER",
+    "SOLVERS",
+    "SUBSTEPS",
+    "HalfCheetahConfig",
+    "load_model",
+    "make_env",
+    "make_task",
+]
 
 SUBSTEPS = 5
 ACTION_DIM = 6
 _XML = ("gymnasium", "envs/mujoco/assets/half_cheetah.xml")
+
+SOLVERS = {
+    "default": mjx_common.DEFAULT_SOLVER,
+    "fast": mjx_common.SolverSettings(iterations=4, ls_iterations=4),
+}
+"""The solver presets: ``"default"`` is the XML's Newton solver (100 iterations, 50 line-search
+steps); ``"fast"`` (:data:`SOLVER`) is the cheapest setting measured to match it.
+
+Chosen by measurement (issue 15). Cost, one H200, one batched ``mjx.step`` at the sweep's
+batch 2310: default 9.46 ms, 4 / 6 1.83 ms, 1 / 4 0.60 ms. C MuJoCo (float64, 30
+random-action trajectories from gym resets, median of the largest ``qpos`` difference from
+the default after 1 / 5 / 15 / 35 control steps): 1 % more mass 1.2e-3 / 3.4e-3 / 1.6e-2 /
+1.4e-1; iterations 3-4 with ls 1-6 at most 1e-10; 2 / 4 0 / 1.1e-5 / 3.1e-2 / 1.9e-1 (a
+larger model error over one horizon than 1 % mass); 1 / 4 worse. MJX closed loop (CPU,
+float32, common random numbers, K = 32, T = 5, 8-step episodes x 6, phi = (0.1, 0.3),
+psi = (1, 0.05)): default mean return 2.678 (episode std 0.801); 4 / 6 and 4 / 4 the same
+six returns to 1e-4; 3 / 4 and 3 / 6 mean 2.697, one episode off by 0.11; 2 / 4 mean
+2.763, largest difference 0.43. An earlier session's 20-step episodes (Table 1's K and
+T, 2 keys x 10 episodes): 11.777 default against 11.732 at 4 / 6 (episode std 4.95).
+So 4 / 4: four iterations are needed (three are not identical in MJX, whatever the line
+search), and a 4-step line search matches where MJX always pays every line-search step.
+Its GPU cost was not measured (expected below 4 / 6's; ``benchmarks/mjx_solver.py``).
+"""
+SOLVER = "fast"
 
 
 @dataclass(frozen=True)
@@ -61,14 +93,26 @@ class HalfCheetahConfig:
     reset_noise_scale: float = 0.1
 
 
-def load_model() -> mujoco.MjModel:
-    """gymnasium's ``half_cheetah.xml`` as the C model MJX runs (margins and gaps are 0 already)."""
-    return mjx_common.load_model(*_XML)
+def load_model(solver: str | mjx_common.SolverSettings = SOLVER) -> mujoco.MjModel:
+    """gymnasium's ``half_cheetah.xml`` as the C model MJX runs (margins and gaps are 0 already).
+
+    Args:
+        solver: a name in :data:`SOLVERS` or explicit settings, set on ``model.opt``.
+    """
+    settings = mjx_common.resolve_solver(solver, SOLVERS)
+    return settings.apply(mjx_common.load_model(*_XML))
 
 
-def make_env(config: HalfCheetahConfig = HalfCheetahConfig()) -> Env:
-    """The Half-Cheetah :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``."""
-    mj_model = load_model()
+def make_env(
+    config: HalfCheetahConfig = HalfCheetahConfig(),
+    solver: str | mjx_common.SolverSettings = SOLVER,
+) -> Env:
+    """The Half-Cheetah :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``.
+
+    ``solver`` (a name in :data:`SOLVERS` or explicit settings) sets the model's
+    constraint solver, for MPPI's rollouts and the true system alike.
+    """
+    mj_model = load_model(solver)
     model = mjx_common.put_model(mj_model)
     basis = mjx_common.mass_basis(mj_model)
     blank = mjx.make_data(model)
@@ -101,11 +145,16 @@ def make_env(config: HalfCheetahConfig = HalfCheetahConfig()) -> Env:
     return Env(reset=reset, step=step, reward=reward, observe=observe)
 
 
-def make_task(**overrides) -> Task:
-    """Half-Cheetah with Table 1's settings: T = 15, M = 10, n_e = 10 (section 5.4), 200 steps."""
+def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:
+    """Half-Cheetah with Table 1's settings: T = 15, M = 10, n_e = 10 (section 5.4), 200 steps.
+
+    Args:
+        solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
+        overrides: :class:`~amppi.envs.base.Task` fields to replace.
+    """
     task = Task(
         name="half_cheetah",
-        env=make_env(),
+        env=make_env(solver=solver),
         action_low=(-1.0,) * ACTION_DIM,
         action_high=(1.0,) * ACTION_DIM,
         theta_names=("mass_scale",),

@@ -1,8 +1,8 @@
-"""Helpers shared by the MJX systems: model loading, substeps and mass scaling.
+"""Helpers shared by the MJX systems: model loading, solver settings, substeps, mass scaling.
 
-The C-side helpers (:func:`load_model`, :func:`disable_contacts`, :func:`mass_basis`,
-:func:`put_model`, :func:`put_data`) run once in Python when a task is built; the
-JAX-side ones (:func:`substeps`, :func:`scale_mass`) are pure and run under
+The C-side helpers (:func:`load_model`, :func:`disable_contacts`, :class:`SolverSettings`,
+:func:`mass_basis`, :func:`put_model`, :func:`put_data`) run once in Python when a task
+is built; the JAX-side ones (:func:`substeps`, :func:`scale_mass`) are pure and run under
 ``jit``/``vmap`` with a traced scale, so a new ``theta`` never recompiles.
 """
 
@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import importlib.util
 import pathlib
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -20,14 +22,19 @@ from jaxtyping import Array, Float, Scalar
 from mujoco import mjx
 
 __all__ = [
+    "DEFAULT_SOLVER",
+    "SOLVER_TYPES",
     "MassBasis",
+    "SolverSettings",
     "disable_contacts",
     "installed_file",
     "load_model",
     "mass_basis",
     "put_data",
     "put_model",
+    "resolve_solver",
     "scale_mass",
+    "solver_options",
     "substeps",
 ]
 
@@ -77,6 +84,97 @@ def disable_contacts(model: mujoco.MjModel) -> None:
     model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     model.geom_contype[:] = 0
     model.geom_conaffinity[:] = 0
+
+
+SOLVER_TYPES = {"cg": mujoco.mjtSolver.mjSOL_CG, "newton": mujoco.mjtSolver.mjSOL_NEWTON}
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """The constraint solver's options (``mjOption``) a system sets on its ``MjModel``.
+
+    MJX's solver runs ``while solver_niter < iterations`` (and the cost or gradient
+    improves by more than ``tolerance``) a Newton or conjugate-gradient step whose line
+    search is a ``lax.scan`` of exactly ``ls_iterations`` steps (finished ones become
+    no-ops, so under ``vmap`` every line-search step is paid); a batched while loop
+    runs until its slowest element stops. The cost of a batched ``mjx.step`` is about
+    ``iterations x ls_iterations`` unless every element converges earlier, which in
+    float32 with MuJoCo's ``tolerance = 1e-8`` it rarely does.
+
+    Every field left ``None`` keeps the model's own value, so :data:`DEFAULT_SOLVER`
+    is the model as its XML defines it. Set on the C model before ``mjx.put_model``
+    (:meth:`apply`), the same options drive C MuJoCo's ``mj_step``, which the parity
+    tests compare against.
+
+    Attributes:
+        solver: ``"newton"`` or ``"cg"`` (MJX has no PGS).
+        iterations: ``opt.iterations``, the most solver iterations per physics step.
+        ls_iterations: ``opt.ls_iterations``, line-search steps per solver iteration.
+        tolerance: ``opt.tolerance``, the early-exit threshold on improvement and gradient.
+    """
+
+    solver: str | None = None
+    iterations: int | None = None
+    ls_iterations: int | None = None
+    tolerance: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.solver is not None and self.solver not in SOLVER_TYPES:
+            raise ValueError(
+                f"solver must be one of {', '.join(SOLVER_TYPES)} or None, got {self.solver!r}"
+            )
+        for name in ("iterations", "ls_iterations"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be an int >= 1 or None, got {value!r}")
+        if self.tolerance is not None and not self.tolerance >= 0:
+            raise ValueError(f"tolerance must be >= 0 or None, got {self.tolerance!r}")
+
+    def apply(self, model: mujoco.MjModel) -> mujoco.MjModel:
+        """Set the fields that are not ``None`` on ``model.opt`` in place; returns ``model``."""
+        if self.solver is not None:
+            model.opt.solver = SOLVER_TYPES[self.solver]
+        if self.iterations is not None:
+            model.opt.iterations = self.iterations
+        if self.ls_iterations is not None:
+            model.opt.ls_iterations = self.ls_iterations
+        if self.tolerance is not None:
+            model.opt.tolerance = self.tolerance
+        return model
+
+
+DEFAULT_SOLVER = SolverSettings()
+"""The model's own solver options (for gymnasium's cheetah and Fetch: Newton, 100 / 50)."""
+
+
+def solver_options(model: mujoco.MjModel) -> dict:
+    """The solver options :class:`SolverSettings` sets, as ``model`` has them (for manifests)."""
+    names = {int(v): k for k, v in SOLVER_TYPES.items()}
+    opt = model.opt
+    return {
+        "solver": names.get(int(opt.solver), str(int(opt.solver))),
+        "iterations": int(opt.iterations),
+        "ls_iterations": int(opt.ls_iterations),
+        "tolerance": float(opt.tolerance),
+    }
+
+
+def resolve_solver(
+    solver: str | SolverSettings, presets: Mapping[str, SolverSettings]
+) -> SolverSettings:
+    """``solver`` itself, or the preset it names (e.g. ``"default"``, ``"fast"``).
+
+    Raises:
+        ValueError: for a name that is not among ``presets``.
+    """
+    if isinstance(solver, SolverSettings):
+        return solver
+    if solver not in presets:
+        raise ValueError(
+            f"unknown solver setting {solver!r}; valid names: {', '.join(presets)} "
+            "(or pass a SolverSettings)"
+        )
+    return presets[solver]
 
 
 def put_model(model: mujoco.MjModel) -> mjx.Model:

@@ -17,9 +17,12 @@ EPISODE = 40
 BATCH = 3
 
 
-def c_trajectory(mass_scale, qpos, qvel, actions):
-    """gymnasium HalfCheetah-v5 stepping in C MuJoCo with masses/inertias scaled, mj_setConst."""
-    model = half_cheetah.load_model()
+def c_trajectory(mass_scale, qpos, qvel, actions, solver=half_cheetah.SOLVER):
+    """gymnasium HalfCheetah-v5 stepping in C MuJoCo with masses/inertias scaled, mj_setConst.
+
+    ``solver`` sets the same ``opt`` fields on the C model as the MJX side uses.
+    """
+    model = half_cheetah.load_model(solver)
     model.body_mass[:] *= mass_scale
     model.body_inertia[:] *= mass_scale
     data = mujoco.MjData(model)
@@ -45,15 +48,19 @@ def rollout(env, state, actions, theta):
     return jax.lax.scan(body, state, actions)[1]
 
 
-def test_matches_c_mujoco_for_50_steps_at_two_mass_scales():
+@pytest.mark.parametrize(
+    "solver", [half_cheetah.SOLVER, pytest.param("default", marks=pytest.mark.slow)]
+)
+def test_matches_c_mujoco_for_50_steps_at_two_mass_scales(solver):
+    """MJX against C MuJoCo, both under the same solver options (the chosen or the XML's)."""
     rng = np.random.default_rng(0)
-    model = half_cheetah.load_model()
+    model = half_cheetah.load_model(solver)
     qpos = model.qpos0 + rng.uniform(-0.1, 0.1, model.nq)
     qvel = 0.1 * rng.standard_normal(model.nv)
     actions = rng.uniform(-1.2, 1.2, (PARITY_STEPS, 6))  # beyond the bounds: clipping
     scales = (1.0, 2.0)
     with jax.enable_x64(True):
-        env = half_cheetah.make_env()
+        env = half_cheetah.make_env(solver=solver)
         data = mujoco.MjData(model)
         data.qpos[:], data.qvel[:] = qpos, qvel
         mujoco.mj_forward(model, data)
@@ -61,7 +68,7 @@ def test_matches_c_mujoco_for_50_steps_at_two_mass_scales():
         run = jax.jit(jax.vmap(lambda th: rollout(env, start, jnp.asarray(actions), th)))
         qposs, rewards = jax.device_get(run(jnp.array(scales)[:, None]))
     for i, scale in enumerate(scales):
-        ref_qpos, ref_qvel = c_trajectory(scale, qpos, qvel, actions)
+        ref_qpos, ref_qvel = c_trajectory(scale, qpos, qvel, actions, solver)
         np.testing.assert_allclose(qposs[i], ref_qpos, atol=1e-6)
         ref_reward = ref_qvel[:, 0] - 0.1 * np.sum(np.clip(actions, -1, 1) ** 2, axis=1)
         np.testing.assert_allclose(rewards[i], ref_reward, atol=1e-6)
