@@ -8,6 +8,7 @@ from amppi.control.mppi import (
     MPPIState,
     mppi,
     mppi_weights,
+    rollout_cost,
 )
 
 __all__ = [
@@ -18,4 +19,5 @@ __all__ = [
     "MPPIState",
     "mppi",
     "mppi_weights",
+    "rollout_cost",
 ]

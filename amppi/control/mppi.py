@@ -7,8 +7,12 @@ Paper section 2.1, Eq. (2), and section 4.1, Eq. (5). At every control step MPPI
    then taken as ``eps_k = v_k - a*`` since the system can only execute bounded
    actions;
 2. draws one model parameter vector per rollout, ``theta_k ~ Gamma(psi)`` (Eq. 5);
-3. rolls the model out, ``s_{t+1} = f(s_t, v_{k,t}, theta_k)``, with cost
-   ``C_k = sum_{t=0}^{T-1} c(s_t, v_{k,t}, theta_k) + q(s_T, theta_k)``;
+3. rolls the model out, ``s_{t+i+1} = f(s_{t+i}, v_{k,i}, theta_k)`` for
+   ``i = 0..T-1``, and scores the states the steps produce, ``s_{t+1} ... s_{t+T}``
+   (Eq. (1), see :func:`rollout_cost`):
+   ``C_k = sum_{i=0}^{T-1} c(s_{t+i+1}, v_{k,i}, theta_k) + q(s_{t+T}, theta_k)``;
+   the observed state ``s_t`` is never scored (no action changes it) and the last
+   planned action is judged by the state it leads to, not by its penalty alone;
 4. weights the rollouts by Eq. (2),
    ``w_k ∝ exp(-(1/lambda) (C_k + (lambda/sigma^2) sum_t a*_t · v_{k,t}))``,
    and updates ``a* <- a* + sum_k w_k eps_k``.
@@ -43,6 +47,7 @@ __all__ = [
     "MPPIState",
     "mppi",
     "mppi_weights",
+    "rollout_cost",
 ]
 
 State = Any
@@ -189,6 +194,54 @@ def mppi_weights(
     return jnp.where(total > 0, unnormalised / jnp.where(total > 0, total, 1.0), 0.0)
 
 
+def rollout_cost(
+    dynamics: Dynamics,
+    running_cost: RunningCost,
+    state: State,
+    actions: Float[Array, "T A"],
+    theta: Array,
+    terminal_cost: TerminalCost | None = None,
+) -> Float[Array, ""]:
+    """Eq. (1): the cost C of one rollout, scored on the states after each step.
+
+    From ``s_t = state`` the model steps ``s_{t+i+1} = dynamics(s_{t+i}, a_i, theta)``
+    for ``i = 0..T-1`` and
+
+    ``C = sum_{i=0}^{T-1} running_cost(s_{t+i+1}, a_i, theta) + terminal_cost(s_{t+T}, theta)``.
+
+    Each running cost pairs the state a step produces with the action that produced
+    it, so an action penalty inside ``running_cost`` (gym's ``reward(state, action)``
+    convention, which the tasks' ``-reward`` follows) still charges every action,
+    the last one included, while the state it reaches is scored too. Eq. (1)'s
+    ``sum_{i=1}^{T-1} c(s_{t+i}) + q(s_{t+T})`` is this with ``c`` on ``s_{t+1} ..
+    s_{t+T-1}`` and ``q = running_cost(s_{t+T}, a_{T-1}) + terminal_cost(s_{t+T})``;
+    ``s_t`` is not scored (Eq. (1)'s sum starts at ``i = 1``; no planned action changes
+    it). Without a terminal cost (``None``) q is the running cost alone.
+
+    Args:
+        dynamics: ``dynamics(state, action, theta) -> next_state``.
+        running_cost: ``running_cost(state, action, theta) -> ()``, here evaluated on
+            the state *after* ``action`` was taken.
+        state: the start state ``s_t`` (any pytree the dynamics accept).
+        actions: ``(T, A)`` the action sequence ``a_0 .. a_{T-1}``.
+        theta: ``(P,)`` model parameters of this rollout.
+        terminal_cost: optional ``terminal_cost(state, theta) -> ()``, added on ``s_{t+T}``.
+
+    Returns:
+        ``()`` the rollout cost; non-finite if any term is.
+    """
+
+    def one_step(s, a):
+        next_state = dynamics(s, a, theta)
+        return next_state, running_cost(next_state, a, theta)
+
+    final, costs = jax.lax.scan(one_step, state, actions)
+    total = jnp.sum(costs)
+    if terminal_cost is not None:
+        total = total + terminal_cost(final, theta)
+    return total
+
+
 def mppi(
     dynamics: Dynamics,
     running_cost: RunningCost,
@@ -201,9 +254,12 @@ def mppi(
         dynamics: ``dynamics(state, action, theta) -> next_state``, the model used
             inside the rollouts; ``theta`` is ``(P,)``, one draw per rollout.
         running_cost: ``running_cost(state, action, theta) -> ()``, the instant
-            cost c of taking ``action`` in ``state``.
+            cost c, evaluated on the state ``action`` leads to (``s_{t+1} .. s_{t+T}``,
+            Eq. (1); see :func:`rollout_cost`). A gym-style ``-reward(state, action,
+            theta)`` keeps its action penalty on every planned action.
         config: static sizes and action bounds.
-        terminal_cost: optional ``terminal_cost(state, theta) -> ()``, q(s_T).
+        terminal_cost: optional ``terminal_cost(state, theta) -> ()``, Eq. (1)'s q,
+            added on the last state ``s_{t+T}``; ``None`` adds nothing.
 
     Returns:
         A :class:`Controller`. ``step(key, cstate, state, params, psi)`` takes the
@@ -215,15 +271,8 @@ def mppi(
     high = jnp.asarray(config.action_high)
     num_samples, horizon, action_dim = config.num_samples, config.horizon, config.action_dim
 
-    def rollout_cost(state: State, actions: Float[Array, "T A"], theta: Array) -> Array:
-        def one_step(s, a):
-            return dynamics(s, a, theta), running_cost(s, a, theta)
-
-        final, costs = jax.lax.scan(one_step, state, actions)
-        total = jnp.sum(costs)
-        if terminal_cost is not None:
-            total = total + terminal_cost(final, theta)
-        return total
+    def cost_of(state: State, actions: Float[Array, "T A"], theta: Array) -> Array:
+        return rollout_cost(dynamics, running_cost, state, actions, theta, terminal_cost)
 
     def split_rollouts(x: Array) -> Array:
         if config.rollout_sharding is None:
@@ -245,9 +294,7 @@ def mppi(
         )
         perturbed = jnp.clip(nominal + noise, low, high)
         thetas = split_rollouts(sample_theta(theta_key, psi, num_samples))
-        costs = split_rollouts(
-            jax.vmap(rollout_cost, in_axes=(None, 0, 0))(state, perturbed, thetas)
-        )
+        costs = split_rollouts(jax.vmap(cost_of, in_axes=(None, 0, 0))(state, perturbed, thetas))
         weights = mppi_weights(costs, nominal, perturbed, params)
         all_nonfinite = ~jnp.any(weights > 0)
         update = jnp.einsum("k,kta->ta", weights, perturbed - nominal)

@@ -3,8 +3,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from amppi.control import MPPIConfig, MPPIParams, mppi, mppi_weights
+from amppi.control import MPPIConfig, MPPIParams, mppi, mppi_weights, rollout_cost
 from amppi.distributions import GammaParams
+from amppi.envs import pendulum
 
 
 def numpy_weights(costs, nominal, perturbed, temperature, noise_std):
@@ -84,6 +85,112 @@ def test_step_moves_toward_lower_cost_within_bounds_and_samples_theta_per_rollou
     assert bool(jnp.all(jnp.abs(cstate.nominal) <= 1.0))
     assert not bool(info.all_nonfinite)
     np.testing.assert_allclose(info.weights.sum(), 1.0, rtol=1e-5)
+
+
+def _integrator(s, a, th):
+    return s + a * th[0]
+
+
+def _quadratic(s, a, th):
+    return jnp.sum(s**2) + 0.01 * jnp.sum(a**2)
+
+
+def test_rollout_cost_scores_the_states_after_each_step():
+    """Eq. (1): c on s_{t+1} .. s_{t+T}, each with the action that led to it, plus q(s_{t+T})."""
+    theta = jnp.array([1.0])
+
+    def cost(actions, terminal=None):
+        actions = jnp.asarray(actions)[:, None]
+        return float(rollout_cost(_integrator, _quadratic, jnp.zeros(1), actions, theta, terminal))
+
+    # states after each step 1, 2, 2: (1 + .01) + (4 + .01) + 4; the states before (0, 1, 2)
+    # would give 5.02
+    np.testing.assert_allclose(cost([1.0, 1.0, 0.0]), 9.02, rtol=1e-6)
+    # the last action moves s_{t+T}: 1 + its penalty 0.01, not the penalty alone
+    np.testing.assert_allclose(cost([0.0, 0.0, 1.0]) - cost([0.0, 0.0, 0.0]), 1.01, rtol=1e-6)
+    np.testing.assert_allclose(
+        cost([0.0, 0.0, 1.0], lambda s, th: 10.0 * th[0] * jnp.sum(s**2)), 11.01, rtol=1e-6
+    )
+    assert not np.isfinite(cost([0.0, 0.0, 1.0], lambda s, th: jnp.where(s[0] > 0, jnp.nan, 0.0)))
+
+
+def test_last_planned_action_changes_the_pendulum_cost_through_the_dynamics():
+    state, theta = jnp.array([jnp.pi - 0.3, 0.0]), jnp.array([1.0])
+    zeros = jnp.zeros((5, 1))
+    push = zeros.at[-1].set(2.0)
+
+    def cost(actions):
+        return rollout_cost(
+            pendulum.step, lambda s, a, th: -pendulum.reward(s, a, th), state, actions, theta
+        )
+
+    penalty = 0.001 * 2.0**2
+    assert abs(float(cost(push) - cost(zeros)) - penalty) > 1e-2
+
+
+def test_horizon_one_plans_for_the_state_its_action_reaches():
+    """With T = 1 the only planned action is the last: scored by its penalty alone, MPPI
+    would have nothing to aim at."""
+    config = MPPIConfig(num_samples=256, horizon=1, action_low=(-2.0,), action_high=(2.0,))
+    ctrl = mppi(
+        _integrator, lambda s, a, th: jnp.sum((s - 1.0) ** 2) + 0.01 * jnp.sum(a**2), config
+    )
+    params = MPPIParams(jnp.asarray(0.1), jnp.asarray(0.8))
+    psi = GammaParams(jnp.array([1.0]), jnp.array([1e-3]))
+    step = jax.jit(ctrl.step)
+    cstate = ctrl.init(jax.random.key(0))
+    for i in range(5):
+        action, cstate, _ = step(jax.random.key(i), cstate, jnp.zeros(1), params, psi)
+    assert 0.6 < float(action[0]) < 1.2
+
+
+def test_terminal_cost_changes_the_chosen_action_and_sees_theta():
+    """q penalises ending below theta (about 1): the plan then climbs; without q it stays put."""
+    seen = []
+
+    def below_theta(s, th):
+        seen.append(th.shape)
+        return 10.0 * jnp.sum(jnp.maximum(th[0] - s, 0.0) ** 2)
+
+    config = MPPIConfig(num_samples=256, horizon=3, action_low=(-1.0,), action_high=(1.0,))
+    params = MPPIParams(jnp.asarray(0.1), jnp.asarray(0.5))
+    psi = GammaParams(jnp.array([1.0]), jnp.array([0.01]))
+    penalty = lambda s, a, th: 0.01 * jnp.sum(a**2)  # noqa: E731
+
+    def first_action(terminal_cost):
+        ctrl = mppi(_integrator, penalty, config, terminal_cost=terminal_cost)
+        step = jax.jit(ctrl.step)
+        cstate = ctrl.init(jax.random.key(0))
+        for i in range(5):
+            action, cstate, _ = step(jax.random.key(i), cstate, jnp.zeros(1), params, psi)
+        return float(action[0])
+
+    assert abs(first_action(None)) < 0.15
+    assert first_action(below_theta) > 0.2
+    assert seen == [(1,)]
+
+
+def test_nonfinite_terminal_cost_gives_its_rollouts_zero_weight():
+    """A NaN on s_{t+T} > 0 leaves only rollouts ending at or below 0 in the average."""
+    config = MPPIConfig(num_samples=64, horizon=3, action_low=(-1.0,), action_high=(1.0,))
+    ctrl = mppi(
+        _integrator,
+        lambda s, a, th: 0.01 * jnp.sum(a**2),
+        config,
+        terminal_cost=lambda s, th: jnp.where(s[0] > 0, jnp.nan, 0.0),
+    )
+    params = MPPIParams(jnp.asarray(1.0), jnp.asarray(0.5))
+    psi = GammaParams(jnp.array([1.0]), jnp.array([1e-3]))
+    cstate = ctrl.init(jax.random.key(0))
+    action, new_state, info = jax.jit(ctrl.step)(
+        jax.random.key(1), cstate, jnp.zeros(1), params, psi
+    )
+    nonfinite = ~jnp.isfinite(info.costs)
+    assert 0 < int(info.num_nonfinite) == int(nonfinite.sum()) < 64
+    np.testing.assert_array_equal(info.weights[nonfinite], 0.0)
+    np.testing.assert_allclose(info.weights.sum(), 1.0, rtol=1e-5)
+    plan = jnp.concatenate([action[None], new_state.nominal[:-1]])
+    assert float(plan.sum()) <= 1e-6  # sum of actions = s_{t+T} from s_t = 0 at theta ~ 1
 
 
 @pytest.mark.parametrize(
