@@ -33,16 +33,22 @@ the wall and level with its top. The straight line between them passes through
 the box (at ``z ~ 0.52`` where it crosses the wall), so the hand must rise over
 the top edge, its lowest sphere clearing ``z = 0.6``.
 
-**Cost** (reward = -cost, on the state before the step):
+**Cost** (``reward(state, action, theta) = -c``). Two presets, chosen
+by ``make_task(cost=...)`` / ``envs.make("panda_reach", cost=...)`` (a name of
+:data:`COSTS` or a cost dataclass); both are functions of the state, the clipped
+action and ``theta``, and ``theta`` enters only through the box of the collision
+term. ``g_s = d_s(theta) - r_s`` is the gap between collision sphere ``s`` (radius
+``r_s``) and the box of size ``theta`` (``d_s`` the exact signed distance of the
+centre, negative inside).
+
+``"ours"`` (:class:`OursCost`, the default; our own weights):
 
     c = w_goal |p_ee - p_target|
       + w_coll sum_s relu(m - g_s(theta)) / m
       + w_lim sum_j relu(q_low,j + m_q - q_j) + relu(q_j - q_high,j + m_q)
       + w_v |qd|^2 + w_u |u|^2,
 
-with ``g_s = d_s(theta) - r_s`` the gap between collision sphere ``s`` (radius
-``r_s``) and the box of size ``theta`` (``d_s`` the exact signed distance of the
-centre), margin ``m = 1 cm`` (a sphere touching the box costs ``w_coll`` per
+margin ``m = 1 cm`` (a sphere touching the box costs ``w_coll`` per
 step, each further ``m`` of depth another ``w_coll``), joint-limit margin
 ``m_q = 0.05`` rad; ``w_goal = 100`` per metre, ``w_coll = 100``, ``w_lim = 1000``
 per rad, ``w_v = 1``, ``w_u = 0.01``. Scale: the start is 0.62 m from the target,
@@ -54,6 +60,56 @@ K = 20, T = 150 (lambda in {0.1, 1}, psi inside Table 1's ranges) scores about
 touches the true box for 14 to 38 steps and scores -7900 to -19600; an arm that
 stays pressed against the box costs about 55 per step. (The paper's best Panda
 episodes sum to about -21000 over 480 steps, with its own weights.)
+
+``"storm"`` (:class:`StormCost`): the terms and weights of STORM's reacher as first
+released (NVlabs/storm, commit 183ecac, ``content/configs/mpc/franka_reacher.yml``;
+the later commit cf05651 moved the collision threshold to 5 cm, the bound cost to
+weight 1000 with a 5 % band and the stop deceleration to 1.5), every Gaussian
+projection the identity (``c = 0``) as there:
+
+    c = w_goal |p_ee - p_target|                                   (pose_cost.py)
+      + w_coll sum_l min(relu(m - min_{s in l} g_s(theta)), cap) / scale
+                                                   (primitive_collision_cost.py)
+      + w_bound |relu(x_low' - x) + relu(x - x_high')|_2            (bound_cost.py)
+      + w_stop mean_t sum_j relu(|qd_j| - a_stop R_t)^2             (stop_cost.py),
+
+- goal: position weight ``w_goal = 100`` per metre; STORM's orientation term (weight
+  10) is left out, our target being a position only.
+- collision: per link ``l`` of links 2-7 (STORM's ``panda_link2`` ... ``panda_hand``;
+  our link 7 carries the hand and fingers) the deepest of its spheres: the link
+  costs from ``m = 6 cm`` before contact, ``w_coll = 5000`` per 25 cm
+  (``scale``), so 1200 per link at contact, saturating at ``cap = 20 cm``
+  (4000 per link, 14 cm deep). STORM looks the box's SDF up in a 5 cm voxel grid;
+  we take the exact SDF.
+- bound: the state ``x = (q, qd, u)`` (STORM's position, velocity, acceleration;
+  ours the joint angles, velocities and clipped command, where 183ecac stored
+  ``u dt``, which cf05651 fixed) inside the band of 10 % of each half-range at the
+  joint ranges, ``+-max_joint_speed`` and ``+-max_joint_accel``:
+  ``x_low' = x_low + 0.1 (x_high - x_low) / 2`` and likewise ``x_high'``;
+  ``w_bound = 100`` per unit of the Euclidean norm of the violations. At 183ecac
+  the cost was zeroed only when every element was inside its band and otherwise
+  also summed each inside element's squared distance to its nearer band edge (a
+  jump of order 1000 at the first violation); we charge the violations alone, as
+  ``bound_cost.py`` does since cf05651.
+- stop: STORM charges, at step ``t`` of its 30-state rollout, the velocity beyond
+  what a deceleration of ``a_stop = 0.5`` rad/s^2 removes in the rollout time left,
+  ``R_t = sum_{i >= t} dt_i`` (its ``dt_traj_params``: 15 steps of 30 ms, then 15
+  rising linearly to 0.2 s; ``R_t`` from 2.175 s down to 0.2 s), ``w_stop = 100``.
+  Our reward does not know a state's place in a rollout (and scores the episode's
+  true states as well), so it charges the mean of STORM's cost over its 30
+  places, a fixed function of the velocity: zero up to 0.1 rad/s, 1.08 per joint
+  at 0.5 rad/s and 12.2 at our 1 rad/s speed limit.
+- STORM's other active terms are left out: null-space posture (weight 0.1),
+  manipulability (100), self-collision (5000) and the stop cost on accelerations
+  (10). It has no velocity or action penalty (``w_v = w_u = 0``); MPPI's own
+  action term remains.
+
+Scale under ``"storm"``: the start is 4.1 cm from the box, so it costs 372 per step
+(61 goal, 311 collision) until the arm moves off. On the CPU, 2026-12-16 (K = 20,
+T = 150, lambda = 0.1, 480 steps, 3 episodes on shared keys): the true box with the
+smallest std scores -29200 +- 800 (ours: -7600 +- 80), the largest std of Table 1's
+ranges -37700 +- 5900, every episode worse (ours: -7400 +- 900, no separation), and
+the underestimated box mean (0.25, 0.05, 0.5) -55900 +- 3400 (ours: -18200 +- 5300).
 
 MPPI's exploration noise is not tuned for the Panda (Table 1); it is fixed to
 ``sigma_eps = 1`` rad/s^2, a quarter of the acceleration bound: at K = 128,
@@ -86,17 +142,136 @@ from amppi.envs.panda_kinematics import (
 )
 
 __all__ = [
+    "COSTS",
     "NUM_JOINTS",
+    "OURS",
+    "STORM",
+    "OursCost",
     "PandaReach",
     "PandaReachConfig",
     "PandaState",
+    "StormCost",
     "box_signed_distance",
     "make_env",
     "make_reach",
     "make_task",
+    "panda_cost",
+    "storm_remaining_times",
 ]
 
 NUM_JOINTS = 7
+
+
+def storm_remaining_times(
+    horizon: int = 30, base_dt: float = 0.03, base_ratio: float = 0.5, max_dt: float = 0.2
+) -> tuple[float, ...]:
+    """Rollout time left at each state of a STORM rollout, ``R_t = sum_{i >= t} dt_i``.
+
+    The defaults are ``franka_reacher.yml``'s at commit 183ecac (``mppi.horizon``,
+    ``model.dt_traj_params``); ``storm_kit/mpc/model/urdf_kinematic_model.py`` builds
+    ``base_ratio * horizon`` steps of ``base_dt``, then ``linspace(base_dt, max_dt)``
+    over the rest; its stop cost (``stop_cost.py``) allows ``a_stop R_t`` of speed.
+
+    Returns:
+        ``horizon`` times in seconds, decreasing to the last step's ``dt``.
+    """
+    flat = int(base_ratio * horizon)
+    steps = np.concatenate([np.full(flat, base_dt), np.linspace(base_dt, max_dt, horizon - flat)])
+    return tuple(float(t) for t in np.cumsum(steps[::-1])[::-1])
+
+
+@dataclass(frozen=True)
+class OursCost:
+    """Our own Panda cost (the module docstring's ``"ours"``).
+
+    Attributes:
+        goal_weight: cost per metre of end-effector distance to the target.
+        collision_weight: cost per collision margin of sphere penetration.
+        collision_margin: distance before contact at which the collision cost starts.
+        joint_limit_weight: cost per radian inside the joint-limit margin.
+        joint_limit_margin: margin inside each joint range, rad.
+        velocity_weight: cost per (rad/s)^2 of joint velocity.
+        action_weight: cost per (rad/s^2)^2 of joint acceleration command.
+    """
+
+    goal_weight: float = 100.0
+    collision_weight: float = 100.0
+    collision_margin: float = 0.01
+    joint_limit_weight: float = 1000.0
+    joint_limit_margin: float = 0.05
+    velocity_weight: float = 1.0
+    action_weight: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not self.collision_margin > 0:
+            raise ValueError(f"OursCost.collision_margin must be > 0, got {self.collision_margin}")
+
+
+@dataclass(frozen=True)
+class StormCost:
+    """STORM's reacher cost in our kinematic model (the module docstring's ``"storm"``).
+
+    Defaults from NVlabs/storm at commit 183ecac, ``content/configs/mpc/franka_reacher.yml``.
+
+    Attributes:
+        goal_weight: ``goal_pose.weight[1]``, cost per metre of end-effector distance.
+        collision_weight: ``primitive_collision.weight``.
+        collision_threshold: ``primitive_collision.distance_threshold``, metres before
+            contact at which a link starts to cost.
+        collision_cap: penetration plus threshold at which a link's cost saturates
+            (0.2 m in ``primitive_collision_cost.py``).
+        collision_scale: the divisor of a link's clipped depth (0.25 m, same file).
+        collision_links: the links whose deepest sphere is charged (STORM's
+            ``link_objs``; our ``panda0_link7`` carries the hand).
+        bound_weight: ``state_bound.weight``, per unit norm of the band violations.
+        bound_fraction: ``state_bound.bound_thresh``, the band as a fraction of each
+            state element's half-range.
+        stop_weight: ``stop_cost.weight``.
+        stop_deceleration: ``stop_cost.max_nlimit``, rad/s^2.
+        stop_times: STORM's rollout time left at each of its rollout states, seconds
+            (:func:`storm_remaining_times`); the stop cost is the mean over them.
+    """
+
+    goal_weight: float = 100.0
+    collision_weight: float = 5000.0
+    collision_threshold: float = 0.06
+    collision_cap: float = 0.2
+    collision_scale: float = 0.25
+    collision_links: tuple[str, ...] = tuple(f"panda0_link{i}" for i in range(2, 8))
+    bound_weight: float = 100.0
+    bound_fraction: float = 0.1
+    stop_weight: float = 100.0
+    stop_deceleration: float = 0.5
+    stop_times: tuple[float, ...] = storm_remaining_times()
+
+    def __post_init__(self) -> None:
+        for field in ("collision_threshold", "collision_cap", "collision_scale"):
+            if not getattr(self, field) > 0:
+                raise ValueError(f"StormCost.{field} must be > 0, got {getattr(self, field)}")
+        if not 0 <= self.bound_fraction < 1:
+            raise ValueError(
+                f"StormCost.bound_fraction must be in [0, 1), got {self.bound_fraction}"
+            )
+        if not self.collision_links or not self.stop_times:
+            raise ValueError("StormCost.collision_links and stop_times must not be empty")
+
+
+OURS = OursCost()
+STORM = StormCost()
+COSTS: dict[str, OursCost | StormCost] = {"ours": OURS, "storm": STORM}
+
+
+def panda_cost(cost: str | OursCost | StormCost) -> OursCost | StormCost:
+    """Resolve a cost option: a name of :data:`COSTS` or a cost dataclass itself.
+
+    Raises:
+        ValueError: for an unknown name or another type, naming the value.
+    """
+    if isinstance(cost, OursCost | StormCost):
+        return cost
+    if isinstance(cost, str) and cost in COSTS:
+        return COSTS[cost]
+    raise ValueError(f"unknown Panda cost {cost!r}; valid names: {', '.join(COSTS)}")
 
 
 @dataclass(frozen=True)
@@ -110,13 +285,8 @@ class PandaReachConfig:
         start_qpos: ``(7,)`` the fixed start configuration, rad.
         target: ``(3,)`` the end-effector target in the world frame, metres.
         box_centre: ``(3,)`` the obstacle's centre, metres.
-        goal_weight: cost per metre of end-effector distance to the target.
-        collision_weight: cost per collision margin of sphere penetration.
-        collision_margin: distance before contact at which the collision cost starts.
-        joint_limit_weight: cost per radian inside the joint-limit margin.
-        joint_limit_margin: margin inside each joint range, rad.
-        velocity_weight: cost per (rad/s)^2 of joint velocity.
-        action_weight: cost per (rad/s^2)^2 of joint acceleration command.
+        cost: the cost's terms and weights, :data:`OURS` or :data:`STORM` (or another
+            :class:`OursCost` / :class:`StormCost`); :func:`panda_cost` resolves a name.
     """
 
     dt: float = 0.02
@@ -125,13 +295,7 @@ class PandaReachConfig:
     start_qpos: tuple[float, ...] = (-0.27, -0.08, -0.30, -1.84, -0.02, 0.20, 0.0)
     target: tuple[float, float, float] = (0.45, 0.30, 0.60)
     box_centre: tuple[float, float, float] = (0.45, 0.0, 0.3)
-    goal_weight: float = 100.0
-    collision_weight: float = 100.0
-    collision_margin: float = 0.01
-    joint_limit_weight: float = 1000.0
-    joint_limit_margin: float = 0.05
-    velocity_weight: float = 1.0
-    action_weight: float = 0.01
+    cost: OursCost | StormCost = OURS
 
     def __post_init__(self) -> None:
         if len(self.start_qpos) != NUM_JOINTS:
@@ -143,7 +307,12 @@ class PandaReachConfig:
                 raise ValueError(
                     f"PandaReachConfig.{field} must be (x, y, z), got {getattr(self, field)!r}"
                 )
-        for field in ("dt", "max_joint_speed", "max_joint_accel", "collision_margin"):
+        if not isinstance(self.cost, OursCost | StormCost):
+            raise ValueError(
+                f"PandaReachConfig.cost must be an OursCost or a StormCost (see panda_cost), "
+                f"got {self.cost!r}"
+            )
+        for field in ("dt", "max_joint_speed", "max_joint_accel"):
             if not getattr(self, field) > 0:
                 raise ValueError(
                     f"PandaReachConfig.{field} must be > 0, got {getattr(self, field)}"
@@ -165,6 +334,10 @@ class PandaReach(NamedTuple):
         end_effector: ``end_effector(state) -> (3,)`` world position of the end effector.
         clearance: ``clearance(state, theta) -> (S,)`` signed distance from each
             collision sphere's surface to the box of size ``theta`` (negative inside).
+        cost_terms: ``cost_terms(state, action, theta) -> {name: ()}`` the cost's
+            terms (``reward = -`` their sum, in order): ``goal``, ``collision``,
+            ``joint_limit``, ``velocity``, ``action`` for :class:`OursCost`; ``goal``,
+            ``collision``, ``bound``, ``stop`` for :class:`StormCost`.
         chain: the kinematic chain's constants.
         spheres: the collision spheres' constants.
     """
@@ -172,6 +345,7 @@ class PandaReach(NamedTuple):
     env: Env
     end_effector: Callable[[PandaState], Float[Array, " 3"]]
     clearance: Callable[[PandaState, Float[Array, " 3"]], Float[Array, " S"]]
+    cost_terms: Callable[[PandaState, Float[Array, " 7"], Float[Array, " 3"]], dict[str, Array]]
     chain: Chain
     spheres: Spheres
 
@@ -208,11 +382,81 @@ def _geometry() -> tuple[Chain, Spheres]:
     return chain, spheres_for_chain(chain)
 
 
+CostTerms = Callable[
+    [Float[Array, " 3"], Float[Array, " S"], PandaState, Float[Array, " 7"]], dict[str, Array]
+]
+
+
+def _ours_terms(
+    cost: OursCost, target: Array, lower: Array, upper: Array, accel: float
+) -> CostTerms:
+    """:class:`OursCost`'s terms from the end effector, the sphere gaps, state and action."""
+
+    def terms(ee, gap, state, action):
+        margin = cost.joint_limit_margin
+        beyond = jnp.maximum(lower + margin - state.qpos, 0.0) + jnp.maximum(
+            state.qpos - upper + margin, 0.0
+        )
+        return {
+            "goal": cost.goal_weight * jnp.linalg.norm(ee - target),
+            "collision": cost.collision_weight
+            * jnp.sum(jnp.maximum(cost.collision_margin - gap, 0.0))
+            / cost.collision_margin,
+            "joint_limit": cost.joint_limit_weight * jnp.sum(beyond),
+            "velocity": cost.velocity_weight * jnp.sum(state.qvel**2),
+            "action": cost.action_weight * jnp.sum(jnp.clip(action, -accel, accel) ** 2),
+        }
+
+    return terms
+
+
+def _storm_terms(
+    cost: StormCost,
+    target: Array,
+    lower: Array,
+    upper: Array,
+    config: PandaReachConfig,
+    chain: Chain,
+    spheres: Spheres,
+) -> CostTerms:
+    """:class:`StormCost`'s terms (the module docstring's ``"storm"``)."""
+    unknown = [name for name in cost.collision_links if name not in chain.body_names]
+    if unknown:
+        raise ValueError(
+            f"StormCost.collision_links: {unknown} are not links of the chain {chain.body_names}"
+        )
+    links = [chain.body_names.index(name) for name in cost.collision_links]
+    # (L, S): which spheres belong to each charged link
+    member = jnp.asarray(np.asarray(spheres.link)[None, :] == np.asarray(links)[:, None])
+    speed, accel = config.max_joint_speed, config.max_joint_accel
+    low = jnp.concatenate([lower, jnp.full(NUM_JOINTS, -speed), jnp.full(NUM_JOINTS, -accel)])
+    high = jnp.concatenate([upper, jnp.full(NUM_JOINTS, speed), jnp.full(NUM_JOINTS, accel)])
+    band = cost.bound_fraction * (high - low) / 2.0
+    low, high = low + band, high - band
+    allowed = cost.stop_deceleration * jnp.asarray(cost.stop_times)  # (R,) rad/s
+
+    def terms(ee, gap, state, action):
+        link_gap = jnp.min(jnp.where(member, gap[None, :], jnp.inf), axis=1)  # (L,)
+        depth = jnp.clip(cost.collision_threshold - link_gap, 0.0, cost.collision_cap)
+        x = jnp.concatenate([state.qpos, state.qvel, jnp.clip(action, -accel, accel)])
+        violation = jnp.maximum(low - x, 0.0) + jnp.maximum(x - high, 0.0)
+        excess = jnp.maximum(jnp.abs(state.qvel)[:, None] - allowed[None, :], 0.0)  # (7, R)
+        return {
+            "goal": cost.goal_weight * jnp.linalg.norm(ee - target),
+            "collision": cost.collision_weight * jnp.sum(depth) / cost.collision_scale,
+            "bound": cost.bound_weight * jnp.sqrt(jnp.sum(violation**2)),
+            "stop": cost.stop_weight * jnp.sum(excess**2) / allowed.shape[0],
+        }
+
+    return terms
+
+
 def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
     """Build the Panda reaching task's pure functions.
 
     Args:
-        config: scene, model and cost settings.
+        config: scene, model and cost settings (``config.cost``: :data:`OURS` or
+            :data:`STORM`, see the module docstring).
 
     Returns:
         A :class:`PandaReach`; its ``env`` has state :class:`PandaState`, action
@@ -236,6 +480,10 @@ def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
         np.append(spheres.link, last),
         np.concatenate([spheres.centre, chain.site_pos[None]]),
     )
+    if isinstance(config.cost, OursCost):
+        terms_of = _ours_terms(config.cost, target, lower, upper, accel)
+    else:
+        terms_of = _storm_terms(config.cost, target, lower, upper, config, chain, spheres)
 
     def points(qpos: Float[Array, " 7"]) -> tuple[Float[Array, " 3"], Float[Array, "3 S"]]:
         """The end effector ``(3,)`` and the sphere centres ``(3, S)``."""
@@ -250,6 +498,12 @@ def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
 
     def clearance(state: PandaState, theta: Float[Array, " 3"]) -> Float[Array, " S"]:
         return gaps(points(state.qpos)[1], theta)
+
+    def cost_terms(
+        state: PandaState, action: Float[Array, " 7"], theta: Float[Array, " 3"]
+    ) -> dict[str, Array]:
+        ee, centres = points(state.qpos)
+        return terms_of(ee, gaps(centres, theta), state, action)
 
     def reset(key: Array, theta: Float[Array, " 3"]) -> PandaState:
         del key, theta  # the paper's fixed initial robot position
@@ -267,21 +521,10 @@ def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
     def reward(
         state: PandaState, action: Float[Array, " 7"], theta: Float[Array, " 3"]
     ) -> Float[Array, ""]:
-        ee, centres = points(state.qpos)
-        gap = gaps(centres, theta)
-        margin = config.joint_limit_margin
-        beyond = jnp.maximum(lower + margin - state.qpos, 0.0) + jnp.maximum(
-            state.qpos - upper + margin, 0.0
-        )
-        cost = (
-            config.goal_weight * jnp.linalg.norm(ee - target)
-            + config.collision_weight
-            * jnp.sum(jnp.maximum(config.collision_margin - gap, 0.0))
-            / config.collision_margin
-            + config.joint_limit_weight * jnp.sum(beyond)
-            + config.velocity_weight * jnp.sum(state.qvel**2)
-            + config.action_weight * jnp.sum(jnp.clip(action, -accel, accel) ** 2)
-        )
+        first, *rest = cost_terms(state, action, theta).values()
+        cost = first
+        for term in rest:
+            cost = cost + term
         return -cost
 
     def observe(state: PandaState) -> Float[Array, " 17"]:
@@ -292,6 +535,7 @@ def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
         env=Env(reset=reset, step=step, reward=reward, observe=observe),
         end_effector=end_effector,
         clearance=clearance,
+        cost_terms=cost_terms,
         chain=chain,
         spheres=spheres,
     )
@@ -302,12 +546,23 @@ def make_env(config: PandaReachConfig = PandaReachConfig()) -> Env:
     return make_reach(config).env
 
 
-def make_task(**overrides) -> Task:
-    """Panda with Table 1's settings: T = 150, M = 20, n_e = 10, 480 steps, sigma_eps fixed."""
-    accel = PandaReachConfig().max_joint_accel
+def make_task(cost: str | OursCost | StormCost = "ours", **overrides) -> Task:
+    """Panda with Table 1's settings: T = 150, M = 20, n_e = 10, 480 steps, sigma_eps fixed.
+
+    Args:
+        cost: the cost, a name of :data:`COSTS` (``"ours"``, ``"storm"``) or a cost
+            dataclass (see the module docstring); ``envs.make("panda_reach", cost=...)``
+            passes it here.
+        overrides: :class:`Task` fields to replace.
+
+    Raises:
+        ValueError: for an unknown cost name.
+    """
+    config = PandaReachConfig(cost=panda_cost(cost))
+    accel = config.max_joint_accel
     task = Task(
         name="panda_reach",
-        env=make_env(),
+        env=make_env(config),
         action_low=(-accel,) * NUM_JOINTS,
         action_high=(accel,) * NUM_JOINTS,
         theta_names=("box_x", "box_y", "box_z"),

@@ -16,10 +16,16 @@ from amppi.envs.panda_kinematics import (
     link_poses,
 )
 from amppi.envs.panda_reach import (
+    OURS,
+    STORM,
+    OursCost,
     PandaReachConfig,
     PandaState,
+    StormCost,
     box_signed_distance,
     make_reach,
+    panda_cost,
+    storm_remaining_times,
 )
 from amppi.loop import make_controller
 
@@ -120,7 +126,7 @@ def test_scene_start_is_free_and_the_straight_line_hits_the_box(reach):
     start = reach.env.reset(jax.random.key(0), TRUE_THETA)
     start_ee = np.asarray(reach.end_effector(start))
     np.testing.assert_allclose(start_ee, [0.45, -0.30, 0.45], atol=0.01)
-    assert float(reach.clearance(start, TRUE_THETA).min()) > CONFIG.collision_margin
+    assert float(reach.clearance(start, TRUE_THETA).min()) > OURS.collision_margin
     line = start_ee + np.linspace(0, 1, 101)[:, None] * (np.asarray(CONFIG.target) - start_ee)
     distance = box_signed_distance(jnp.asarray(line.T), jnp.asarray(CONFIG.box_centre), TRUE_THETA)
     assert float(distance.min()) < 0.0
@@ -135,24 +141,32 @@ def test_box_signed_distance():
     )
 
 
-@pytest.fixture(scope="module")
-def grazing_state(reach):
-    """On the joint-space line from the start to the mirrored start (through the box), the
-    configuration whose closest sphere is 2 mm beyond the collision margin of the true box."""
-    start = np.asarray(CONFIG.start_qpos)
-    mirrored = start * np.array([-1, 1, -1, 1, -1, 1, 1])
+START = np.asarray(CONFIG.start_qpos)
+MIRRORED = START * np.array([-1, 1, -1, 1, -1, 1, 1])  # the start mirrored through the box
+
+
+def state_at_clearance(reach, clearance_wanted, start=START, mirrored=MIRRORED, high=0.5):
+    """On the joint-space line from ``start`` to ``mirrored`` (by default through the box),
+    a configuration at rest whose closest sphere is ``clearance_wanted`` from the true box,
+    between ``alpha = 0`` and ``high`` along the line."""
     clearance = jax.jit(reach.clearance)
 
     def gap(alpha):
         qpos = jnp.asarray(start + alpha * (mirrored - start), jnp.float32)
         return float(clearance(PandaState(qpos, jnp.zeros(7)), TRUE_THETA).min())
 
-    low, high = 0.0, 0.5
-    assert gap(low) > CONFIG.collision_margin + 0.002 > gap(high)
+    low = 0.0
+    assert gap(low) > clearance_wanted > gap(high)
     for _ in range(40):
         mid = 0.5 * (low + high)
-        low, high = (mid, high) if gap(mid) > CONFIG.collision_margin + 0.002 else (low, mid)
+        low, high = (mid, high) if gap(mid) > clearance_wanted else (low, mid)
     return PandaState(jnp.asarray(start + low * (mirrored - start), jnp.float32), jnp.zeros(7))
+
+
+@pytest.fixture(scope="module")
+def grazing_state(reach):
+    """The configuration whose closest sphere is 2 mm beyond the collision margin."""
+    return state_at_clearance(reach, OURS.collision_margin + 0.002)
 
 
 def test_bigger_box_costs_more_under_vmap_without_retracing(reach, grazing_state):
@@ -233,3 +247,111 @@ def test_config_validation():
         PandaReachConfig(max_joint_accel=0.0)
     with pytest.raises(ValueError, match="outside the joint ranges"):
         make_reach(PandaReachConfig(start_qpos=(0.0,) * 7))
+
+
+@pytest.fixture(scope="module")
+def storm_reach():
+    return make_reach(PandaReachConfig(cost=STORM))
+
+
+def test_default_cost_is_ours_and_matches_its_formula(reach):
+    """The default reward is the documented "ours" cost, term by term, on random states."""
+    assert CONFIG.cost is OURS
+    rng = np.random.default_rng(0)
+    chain = reach.chain
+    qpos = rng.uniform(chain.lower - 0.02, chain.upper + 0.02, (6, 7))
+    qpos[:3] = np.asarray(state_at_clearance(reach, 0.004).qpos)  # touching the margin
+    qvel, action = rng.uniform(-1, 1, (6, 7)), rng.normal(0.0, 3.0, (6, 7))
+    thetas = np.asarray(TRUE_THETA) * rng.uniform(0.8, 1.2, (6, 3))
+    thetas[:3] = TRUE_THETA
+    batch = (PandaState(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32)),)
+    batch += (jnp.asarray(action, jnp.float32), jnp.asarray(thetas, jnp.float32))
+    rewards = np.asarray(jax.jit(jax.vmap(make("panda_reach").env.reward))(*batch))
+    ee = np.asarray(jax.jit(jax.vmap(reach.end_effector))(batch[0]))
+    gaps = np.asarray(jax.jit(jax.vmap(reach.clearance))(batch[0], batch[2]))
+    margin = OURS.joint_limit_margin
+    beyond = np.maximum(chain.lower + margin - qpos, 0) + np.maximum(qpos - chain.upper + margin, 0)
+    u = np.clip(action, -CONFIG.max_joint_accel, CONFIG.max_joint_accel)
+    expected = -(
+        100.0 * np.linalg.norm(ee - np.asarray(CONFIG.target), axis=-1)
+        + 100.0 * np.maximum(0.01 - gaps, 0).sum(-1) / 0.01
+        + 1000.0 * beyond.sum(-1)
+        + 1.0 * (qvel**2).sum(-1)
+        + 0.01 * (u**2).sum(-1)
+    )
+    assert np.all(np.maximum(0.01 - gaps, 0).sum(-1)[:3] > 0)  # the collision term is active
+    np.testing.assert_allclose(rewards, expected, rtol=1e-5, atol=1e-3)
+
+
+def test_storm_collision_starts_at_its_threshold(storm_reach):
+    """A link 3 cm from the box costs 5000 (0.06 - gap) / 0.25; one 7 cm off costs nothing."""
+    near = state_at_clearance(storm_reach, 0.03)
+    far = state_at_clearance(storm_reach, 0.07, start=np.zeros(7), mirrored=START, high=1.0)
+    cost = jax.jit(storm_reach.cost_terms)
+    action = jnp.zeros(7)
+    assert float(cost(far, action, TRUE_THETA)["collision"]) == 0.0
+    gaps = np.asarray(jax.jit(storm_reach.clearance)(near, TRUE_THETA))
+    link = storm_reach.spheres.link
+    per_link = [gaps[link == index].min() for index in range(1, 7)]  # links 2..7
+    expected = 5000.0 * np.clip(0.06 - np.array(per_link), 0.0, 0.2).sum() / 0.25
+    assert expected > 5000.0 * 0.02 / 0.25  # the nearest link alone: 3 cm inside the threshold
+    np.testing.assert_allclose(
+        float(cost(near, action, TRUE_THETA)["collision"]), expected, rtol=1e-4
+    )
+    # our own cost does not see either: its margin is 1 cm
+    ours = jax.jit(make_reach().cost_terms)
+    assert float(ours(near, action, TRUE_THETA)["collision"]) == 0.0
+
+
+def test_storm_underestimated_box_hides_a_near_miss(storm_reach):
+    """Near the true box, a smaller theta costs less: the mechanism that makes psi matter."""
+    near = state_at_clearance(storm_reach, 0.02)
+
+    @jax.jit
+    def collision(thetas):
+        cost = jax.vmap(storm_reach.cost_terms, in_axes=(None, None, 0))
+        return cost(near, jnp.zeros(7), thetas)["collision"]
+
+    costs = np.asarray(collision(TRUE_THETA * jnp.array([[1.1], [1.0], [0.95], [0.9], [0.6]])))
+    assert np.all(np.diff(costs) < 0), costs  # each smaller box looks farther away
+    assert costs[1] > 1000.0 and costs[-1] == 0.0, costs
+
+
+def test_storm_bound_and_stop_terms(storm_reach):
+    times = np.asarray(storm_remaining_times())
+    assert times.shape == (30,) and np.isclose(times[0], 2.175) and np.isclose(times[-1], 0.2)
+    start = storm_reach.env.reset(jax.random.key(0), TRUE_THETA)
+    cost = jax.jit(storm_reach.cost_terms)
+    still = cost(start, jnp.zeros(7), TRUE_THETA)
+    assert float(still["bound"]) == 0.0 and float(still["stop"]) == 0.0
+    slow = cost(start._replace(qvel=jnp.full(7, 0.08)), jnp.zeros(7), TRUE_THETA)
+    assert float(slow["stop"]) == 0.0  # stoppable within the last rollout step's 0.2 s
+    # every joint at the speed limit 1 rad/s, 0.1 beyond the 10 % band; 4 rad/s^2 commands too
+    fast = cost(start._replace(qvel=jnp.ones(7)), jnp.full(7, 9.0), TRUE_THETA)
+    np.testing.assert_allclose(
+        float(fast["bound"]), 100.0 * np.sqrt(7 * 0.1**2 + 7 * 0.4**2), rtol=1e-5
+    )
+    stop = 100.0 * 7 * np.mean(np.maximum(1.0 - 0.5 * times, 0.0) ** 2)
+    np.testing.assert_allclose(float(fast["stop"]), stop, rtol=1e-5)
+    reward = float(jax.jit(storm_reach.env.reward)(start, jnp.zeros(7), TRUE_THETA))
+    np.testing.assert_allclose(reward, -sum(float(v) for v in still.values()), rtol=1e-6)
+
+
+def test_cost_option_through_make():
+    task = make("panda_reach", cost="storm", num_episodes=2)
+    assert task.num_episodes == 2
+    start = task.env.reset(jax.random.key(0), TRUE_THETA)
+    storm = float(task.env.reward(start, jnp.zeros(7), TRUE_THETA))
+    ours = float(make("panda_reach").env.reward(start, jnp.zeros(7), TRUE_THETA))
+    assert storm < ours - 100.0  # the start is 4 cm from the box: inside STORM's threshold
+    assert panda_cost("ours") is OURS and panda_cost(STORM) is STORM
+    with pytest.raises(ValueError, match="unknown Panda cost 'stom'; valid names: ours, storm"):
+        make("panda_reach", cost="stom")
+    with pytest.raises(ValueError, match="PandaReachConfig.cost must be"):
+        PandaReachConfig(cost="storm")
+    with pytest.raises(ValueError, match="StormCost.collision_threshold must be > 0"):
+        StormCost(collision_threshold=0.0)
+    with pytest.raises(ValueError, match="OursCost.collision_margin must be > 0"):
+        OursCost(collision_margin=0.0)
+    with pytest.raises(ValueError, match="not links of the chain"):
+        make_reach(PandaReachConfig(cost=StormCost(collision_links=("panda_hand",))))
