@@ -4,11 +4,13 @@ Run from the repository root::
 
     .venv/bin/python -m benchmarks.optimisers --seeds 10 --out benchmarks/results/optimisers.md
 
-For every registry optimiser (missing modules are skipped) and, when installed, Optuna's
-TPE and GP samplers and pycma (``pip install -e ".[bench]"``; Optuna's GP sampler also
-needs ``torch``, which the extra leaves out for its size), it reports the simple regret
-``f(x*) - f_min`` of the true noise-free function at the best *observed* point after
-``--budget`` noisy evaluations (mean and standard deviation over seeds) and the wall time
+For every registry optimiser (missing modules are skipped) and, when installed, the
+peers (``pip install -e ".[bench]"``: Optuna 5 and pycma 4): ``optuna-tpe``, Optuna's
+default sampler (``TPESampler()``, multivariate since Optuna 5), ``optuna-gp``, its
+``GPSampler()`` (it also needs ``torch``, which the extra leaves out for its size; the CPU
+build is enough), and ``pycma``, each at its defaults with the seed. It reports the simple
+regret ``f(x*) - f_min`` of the true noise-free function at the best *observed* point
+after ``--budget`` noisy evaluations (mean and standard error over seeds) and the wall time
 of one run: the registry optimisers run as one jitted ``lax.scan`` per run, timed once
 with compilation and then warm. It then times one ``ask`` of BORE-MLP and GP-BO
 (``gp-homo``) as the number of observations grows (a bare ``--sizes`` skips this), and
@@ -22,6 +24,7 @@ import argparse
 import dataclasses
 import importlib.util
 import json
+import math
 import statistics
 import time
 import warnings
@@ -207,11 +210,16 @@ def available(name: str) -> bool:
     return True
 
 
+def standard_error(values: tuple[float, ...]) -> float:
+    """Standard error of the mean (``nan`` for one value)."""
+    return float(np.std(values, ddof=1) / np.sqrt(len(values))) if len(values) > 1 else math.nan
+
+
 def regret_table(rows: list[Row], problems: list[str]) -> str:
     methods = list(dict.fromkeys(r.method for r in rows))
     cell = {(r.method, r.problem): r for r in rows}
     head = "| method | " + " | ".join(
-        f"{p} ({NOISE[p]}): regret mean ± std | s/run first / warm" for p in problems
+        f"{p} ({NOISE[p]}): regret mean ± s.e. | s/run first / warm" for p in problems
     )
     lines = [head + " |", "|---" * (1 + 2 * len(problems)) + "|"]
     for m in methods:
@@ -221,9 +229,8 @@ def regret_table(rows: list[Row], problems: list[str]) -> str:
             if r is None:
                 cells += ["—", "—"]
                 continue
-            regrets = np.asarray(r.regrets)
             cells += [
-                f"{regrets.mean():.3f} ± {regrets.std():.3f}",
+                f"{np.mean(r.regrets):.3f} ± {standard_error(r.regrets):.3f}",
                 f"{r.first_s:.2f} / {r.warm_s:.2f}",
             ]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
@@ -260,8 +267,8 @@ def main() -> None:
     print(out[2], flush=True)
     out += [
         f"Simple regret of the noise-free function at the best observed point after "
-        f"{args.budget} evaluations, over {args.seeds} seeds; time per run in seconds "
-        "(first run includes compilation, warm is the mean of the others).",
+        f"{args.budget} evaluations, mean ± standard error over {args.seeds} seeds; time per "
+        "run in seconds (first run includes compilation, warm is the mean of the others).",
         "",
     ]
     rows: list[Row] = []
@@ -273,9 +280,9 @@ def main() -> None:
             bench = bench_peer if method in PEERS else bench_registry
             row = bench(method, PROBLEMS[problem], args.seeds, args.budget)
             rows.append(row)
-            regrets = np.asarray(row.regrets)
             print(
-                f"{problem:14s} {method:10s} regret {regrets.mean():.3f} ± {regrets.std():.3f}"
+                f"{problem:14s} {method:10s} regret {np.mean(row.regrets):.3f}"
+                f" ± {standard_error(row.regrets):.3f} (s.e.)"
                 f"  first {row.first_s:.2f}s warm {row.warm_s:.2f}s",
                 flush=True,
             )

@@ -1,11 +1,13 @@
 """GP-BO: posterior and likelihood against NumPy, hyper-parameter fits, and UCB asks."""
 
+import inspect
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from amppi.optim import gp
+from amppi.optim import gp, gp_model
 from tests.optim.conftest import observations
 
 # Small search settings: the tests check behaviour, not the paper's budgets.
@@ -20,7 +22,7 @@ def _reference(x, y, x_star, lengthscale, signal_var, noise_var):
         diff = (a[:, None, :] - b[None, :, :]) / lengthscale
         return signal_var * np.exp(-0.5 * np.sum(diff**2, axis=-1))
 
-    cov = kernel(x, x) + (noise_var + gp.JITTER) * np.eye(len(x))
+    cov = kernel(x, x) + (noise_var + gp_model.JITTER) * np.eye(len(x))
     k_star = kernel(x_star, x)
     mean = k_star @ np.linalg.solve(cov, y)
     var = signal_var - np.einsum("ij,ji->i", k_star, np.linalg.solve(cov, k_star.T))
@@ -37,7 +39,7 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
     obs = observations(x, g, CAPACITY)
     lengthscale, signal_var, noise_var = np.array([0.2]), 1.3, 0.01
 
-    y, mask = gp.standardise(obs)
+    y, mask = gp_model.standardise(obs)
     valid = np.isfinite(g)
     g_valid = g[valid]
     expected_y = (g_valid - g_valid.mean()) / g_valid.std()
@@ -48,7 +50,7 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
 
     @jax.jit
     def evaluate(obs_x, y, mask, x_star):
-        post = gp.posterior(
+        post = gp_model.posterior(
             obs_x,
             y,
             mask,
@@ -56,7 +58,7 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
             jnp.float32(signal_var),
             jnp.full(y.shape, noise_var, jnp.float32),
         )
-        return (*gp.predict(post, x_star), gp.log_marginal_likelihood(post, y))
+        return (*gp_model.predict(post, x_star), gp_model.log_marginal_likelihood(post, y))
 
     mean, var, lml = evaluate(obs.x, y, mask, jnp.asarray(x_star, jnp.float32))
     ref_mean, ref_var, ref_lml = _reference(
@@ -68,21 +70,21 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
 
 
 def _likelihood(hyper, x, y, mask):
-    lengthscale, signal_var, noise_var = gp.unpack_homoscedastic(hyper)
-    post = gp.posterior(x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var))
-    return gp.log_marginal_likelihood(post, y)
+    lengthscale, signal_var, noise_var = gp_model.unpack_homoscedastic(hyper)
+    post = gp_model.posterior(x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var))
+    return gp_model.log_marginal_likelihood(post, y)
 
 
 def test_marginal_likelihood_fit_improves_on_the_start():
     rng = np.random.default_rng(1)
     x = rng.uniform(size=(CAPACITY, 2))
     g = np.sin(8 * x[:, 0]) * x[:, 1] + 0.05 * rng.normal(size=CAPACITY)
-    y, mask = gp.standardise(observations(x, g, CAPACITY))
+    y, mask = gp_model.standardise(observations(x, g, CAPACITY))
     start = jnp.zeros(4)
 
     @jax.jit
     def fit_and_score(key, x, y, mask):
-        hyper = gp.fit_homoscedastic(key, x, y, mask, start, 3, 40)
+        hyper = gp_model.fit_homoscedastic(key, x, y, mask, start, 3, 40)
         return hyper, _likelihood(start, x, y, mask), _likelihood(hyper, x, y, mask)
 
     hyper, before, after = fit_and_score(jax.random.key(0), jnp.asarray(x, jnp.float32), y, mask)
@@ -96,22 +98,52 @@ def test_heteroscedastic_noise_grows_where_the_data_are_noisier():
     x = rng.uniform(size=(n, 1))
     noise_std = 0.02 + 0.5 * x[:, 0]
     g = np.sin(6 * x[:, 0]) + noise_std * rng.normal(size=n)
-    y, mask = gp.standardise(observations(x, g, n))
+    y, mask = gp_model.standardise(observations(x, g, n))
 
     @jax.jit
     def fitted_noise(key, x, y, mask):
         # Started at the centre of the bounds (the optimiser starts at the homoscedastic fit).
-        fit = gp.fit_heteroscedastic(key, x, y, mask, jnp.zeros(3), 200, 0.1)
-        return jnp.sqrt(gp.heteroscedastic_noise_var(fit.noise_coef, jnp.array([[0.1], [0.9]])))
+        fit = gp_model.fit_heteroscedastic(key, x, y, mask, jnp.zeros(3), 200, 0.1)
+        return jnp.sqrt(
+            gp_model.heteroscedastic_noise_var(fit.noise_coef, jnp.array([[0.1], [0.9]]))
+        )
 
     low, high = np.asarray(fitted_noise(jax.random.key(0), jnp.asarray(x, jnp.float32), y, mask))
     # The truth is 0.07 at 0.1 and 0.47 at 0.9 (a ratio of 6.7), over std(g) here.
     assert high > 2.0 * low
 
 
+def test_informative_prior_peaks_at_unit_lengthscale_and_flat_prior_is_zero():
+    def prior(lengthscale, kind):
+        value = gp_model.log_prior(jnp.array([lengthscale]), 1.0, 0.01, kind)
+        return float(value)
+
+    assert prior(0.05, "flat") == prior(1.0, "flat") == 0.0
+    assert prior(1.0, "informative") > max(prior(0.1, "informative"), prior(10.0, "informative"))
+
+
+def test_matern52_kernel_matches_its_closed_form_and_is_one_on_the_diagonal():
+    x = jnp.array([[0.0, 0.0], [0.3, 0.4]])
+    k = gp_model.matern52_kernel(x, x, jnp.array([1.0, 2.0]), jnp.float32(2.0))
+    r = np.sqrt(0.3**2 + 0.2**2)
+    expected = 2.0 * (1 + np.sqrt(5) * r + 5 / 3 * r**2) * np.exp(-np.sqrt(5) * r)
+    np.testing.assert_allclose(np.diag(k), 2.0, rtol=1e-5)
+    np.testing.assert_allclose(k[0, 1], expected, rtol=1e-5)
+
+
+def test_model_keys_keep_the_old_split_and_a_distinct_roulette_key():
+    # The default options reproduce the points of gp.py before issue 16 only with its split.
+    key = jax.random.key(7)
+    keys = [jax.random.key_data(k) for k in gp.model_keys(key)]
+    for old, new in zip(jax.random.split(key, 3), keys[:3], strict=True):
+        np.testing.assert_array_equal(jax.random.key_data(old), new)
+    assert len({tuple(np.asarray(k).tolist()) for k in keys}) == 4
+
+
 @pytest.fixture(scope="module")
 def homo_ask():
-    return jax.jit(gp.make_gp_homo(1, CAPACITY, num_initial=3, **SMALL).ask)
+    opt = gp.make_gp_homo(1, CAPACITY, num_initial=3, kernel="se", refit="once", **SMALL)
+    return jax.jit(opt.ask)
 
 
 def test_ask_maximises_ucb(homo_ask):
@@ -124,15 +156,30 @@ def test_ask_maximises_ucb(homo_ask):
 
     @jax.jit
     def ucb(hyper, points):
-        y, mask = gp.standardise(obs)
-        lengthscale, signal_var, noise_var = gp.unpack_homoscedastic(hyper)
-        post = gp.posterior(obs.x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var))
-        mean, var = gp.predict(post, points)
+        y, mask = gp_model.standardise(obs)
+        lengthscale, signal_var, noise_var = gp_model.unpack_homoscedastic(hyper)
+        post = gp_model.posterior(
+            obs.x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var)
+        )
+        mean, var = gp_model.predict(post, points)
         return mean + 3.0 * jnp.sqrt(var)
 
     grid = jnp.linspace(0.0, 1.0, 1001)[:, None]
     scores = ucb(state.hyper, grid)
     assert float(ucb(state.hyper, point[None])[0]) >= float(scores.max()) - 1e-3
+    assert bool(state.fitted)
+
+
+def test_refit_once_keeps_the_first_fit(homo_ask):
+    x = np.array([[0.05], [0.2], [0.35], [0.5], [0.65]])
+    obs = observations(x, np.sin(6 * x[:, 0]), CAPACITY)
+    _, first = homo_ask(jax.random.key(0), gp.GPState(obs=obs, hyper=jnp.zeros(3)))
+    x = np.r_[x, [[0.8], [0.9], [0.95]]]
+    more = first._replace(obs=observations(x, np.cos(9 * x[:, 0]), CAPACITY))
+    _, second = homo_ask(jax.random.key(1), more)
+    _, refitted = homo_ask(jax.random.key(1), more._replace(fitted=False))
+    np.testing.assert_array_equal(second.hyper, first.hyper)
+    assert not np.allclose(refitted.hyper, first.hyper)
 
 
 def test_ask_tolerates_failed_points_and_starts_random(homo_ask):
@@ -152,16 +199,29 @@ def test_ask_tolerates_failed_points_and_starts_random(homo_ask):
 
 
 def test_hetero_ask_returns_a_point_of_the_cube():
-    opt = gp.make_gp_hetero(2, CAPACITY, num_initial=3, svi_steps=50, **SMALL)
+    # The other kernel, prior and acquisition search, checked here in one compilation.
+    other = dict(kernel="matern52", hyper_prior="informative", acq_sampler="sobol")
+    opt = gp.make_gp_hetero(
+        2, CAPACITY, num_initial=3, svi_steps=50, acq_starts="roulette", **other, **SMALL
+    )
     rng = np.random.default_rng(3)
     x = rng.uniform(size=(8, 2))
     g = -np.sum((x - 0.5) ** 2, axis=1)
     g[2] = np.nan
-    state = gp.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(4))
+    state = opt.init(jax.random.key(0))._replace(obs=observations(x, g, CAPACITY))
     point, state = jax.jit(opt.ask)(jax.random.key(0), state)
     assert point.shape == (2,)
     assert bool(jnp.all((point >= 0) & (point <= 1)))
     assert bool(jnp.all(jnp.isfinite(state.hyper)))
+    assert bool(jnp.all(jnp.isfinite(state.hetero.noise_coef)))
+
+
+def test_every_option_is_a_named_keyword():
+    for factory in (gp.make_gp_homo, gp.make_gp_hetero):
+        parameters = inspect.signature(factory).parameters.values()
+        assert all(p.kind is not inspect.Parameter.VAR_KEYWORD for p in parameters)
+        with pytest.raises(TypeError, match="fit_restart"):
+            factory(2, 10, fit_restart=3)
 
 
 @pytest.mark.parametrize(
@@ -171,6 +231,11 @@ def test_hetero_ask_returns_a_point_of_the_cube():
         (gp.make_gp_homo, {"fit_restarts": 0}, "fit_restarts"),
         (gp.make_gp_homo, {"acq_samples": 4, "acq_restarts": 6}, "acq_restarts"),
         (gp.make_gp_homo, {"num_initial": 11}, "num_initial"),
+        (gp.make_gp_homo, {"kernel": "rbf"}, "kernel"),
+        (gp.make_gp_homo, {"hyper_prior": "gamma"}, "hyper_prior"),
+        (gp.make_gp_homo, {"refit": "never"}, "refit"),
+        (gp.make_gp_homo, {"acq_sampler": "halton"}, "acq_sampler"),
+        (gp.make_gp_hetero, {"acq_starts": "best"}, "acq_starts"),
         (gp.make_gp_hetero, {"svi_steps": 0}, "svi_steps"),
         (gp.make_gp_hetero, {"svi_learning_rate": 0.0}, "svi_learning_rate"),
     ],
