@@ -67,21 +67,8 @@ class EvalConfig:
 
 
 def decode(task: Task, x: Float[Array, " d"]) -> tuple[MPPIParams, GammaParams]:
-    """Map a unit-cube point to phi = (lambda, sigma_eps) and psi = (mean, std) of theta.
-
-    The layout is :func:`amppi.envs.base.task_space`'s; where the task does not
-    tune sigma_eps (the Panda), ``task.noise_std`` is used.
-    """
-    values = task.space.decode(x)
-    names = task.space.names
-    temperature = values[names.index("temperature")]
-    if "noise_std" in names:
-        noise_std = values[names.index("noise_std")]
-    else:
-        noise_std = jnp.asarray(task.noise_std, values.dtype)
-    mean = jnp.stack([values[names.index(f"{n}_mean")] for n in task.theta_names])
-    std = jnp.stack([values[names.index(f"{n}_std")] for n in task.theta_names])
-    return MPPIParams(temperature, noise_std), GammaParams(mean, std)
+    """``task.decode(x)`` (:meth:`amppi.envs.base.Task.decode`), kept for its callers."""
+    return task.decode(x)
 
 
 def make_controller(
@@ -279,7 +266,7 @@ def make_chunked_run(
     dim = task.space.ndim
 
     def evaluate_unit(key: Array, x: Float[Array, " d"]):
-        g, metrics = evaluate(key, *decode(task, x))
+        g, metrics = evaluate(key, *task.decode(x))
         return RunResult(
             x, g, jnp.std(metrics.returns), metrics.nonfinite_rollouts, metrics.kept_plan_steps
         )

@@ -2,7 +2,7 @@
 
 An executor takes ``work(group) -> timing`` (``experiments.sweep.run_group`` bound to
 a config and an output folder: it compiles and runs one group and writes its cells
-atomically) and the groups that :func:`experiments.sweep.plan_groups` left to do,
+atomically) and the groups that :func:`experiments.plan.plan_groups` left to do,
 and returns the timings in the order of ``groups``.
 
 - ``local`` runs every group in this process, a system's cells batched into one
@@ -27,19 +27,16 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import jax
 
 import amppi
 import experiments
-
-if TYPE_CHECKING:
-    from experiments.sweep import Group
+from experiments.plan import Group
 
 __all__ = ["GROUPING", "NAMES", "run", "run_local", "run_ray"]
 
-Work = Callable[["Group"], dict]
+Work = Callable[[Group], dict]
 
 # executor -> how plan_groups batches the unfinished cells for it
 GROUPING = {"local": "system", "ray": "cell"}

@@ -1,8 +1,15 @@
-"""Figure 3 (averaged cumulative reward per iteration) and Table 2 (the optima found)."""
+"""Figure 3 (averaged cumulative reward per iteration) and Table 2 (the optima found).
+
+Both read the per-seed curves of :func:`experiments.stats.seed_curves`: Figure 3 draws
+each method's mean over seeds with its percentile-bootstrap 95 % band
+(:func:`experiments.stats.mean_curve_interval`), and Table 2's Figure 3 column gives the
+end point's mean with its bootstrap interval, the same numbers as ``stats.md``'s table.
+"""
 
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
 
 import matplotlib
@@ -11,59 +18,58 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["averaged_cumulative_reward", "figure3", "table2"]
+from experiments import stats  # noqa: E402
+from experiments.stats import averaged_cumulative_reward  # noqa: E402
+
+__all__ = ["averaged_cumulative_reward", "caption", "figure3", "table2"]
+
+LEVEL = stats.DEFAULT_LEVEL
 
 
-def averaged_cumulative_reward(g: np.ndarray) -> np.ndarray:
-    """``(1/t') sum_{i <= t'} g_i`` for ``t' = 1..n`` along the last axis.
-
-    Failed (non-finite) evaluations are left out of both the sum and the count.
-    """
-    finite = np.isfinite(g)
-    total = np.cumsum(np.where(finite, g, 0.0), axis=-1)
-    count = np.cumsum(finite, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
-
-
-def _curves(rows: list[dict]) -> dict[str, dict[str, np.ndarray]]:
-    """system -> method -> (seeds, n) array of g."""
-    cells: dict[tuple[str, str], dict[int, dict[int, float]]] = defaultdict(
-        lambda: defaultdict(dict)
+def caption(level: float = LEVEL, resamples: int = stats.DEFAULT_RESAMPLES) -> str:
+    """Figure 3's caption: what the lines and the bands are."""
+    return (
+        r"Lines: the mean over seeds of the averaged cumulative reward $(1/t')\sum_{i \leq t'} g_i$"
+        f" (failed g left out). Bands: percentile-bootstrap {100 * level:g} % intervals of that "
+        f"mean ({resamples} resamples of the seeds); with few seeds they under-cover."
     )
-    for r in rows:
-        cells[(r["system"], r["method"])][r["seed"]][r["iteration"]] = r["g"]
-    out: dict[str, dict[str, np.ndarray]] = defaultdict(dict)
-    for (system, method), seeds in cells.items():
-        n = 1 + max(max(its) for its in seeds.values())
-        g = np.full((len(seeds), n), np.nan)
-        for i, its in enumerate(seeds[s] for s in sorted(seeds)):
-            for t, value in its.items():
-                g[i, t] = value
-        out[system][method] = g
-    return out
+
+
+def _curves(rows: Iterable[dict]) -> dict[str, dict[str, stats.Cell]]:
+    """system -> method -> its seeds' curves (:func:`experiments.stats.seed_curves`).
+
+    Raises:
+        ValueError: a row appears twice, or a cell's seeds hold different iterations.
+    """
+    out: dict[str, dict[str, stats.Cell]] = defaultdict(dict)
+    for (system, method), cell in stats.seed_curves(rows).items():
+        out[system][method] = cell
+    return dict(out)
 
 
 def figure3(rows: list[dict], path: Path) -> None:
-    """One panel per system: mean over seeds of the averaged cumulative reward, ±1.5 std."""
+    """One panel per system: each method's mean curve over seeds and its bootstrap 95 % band.
+
+    Raises:
+        ValueError: as :func:`experiments.stats.seed_curves`.
+    """
     curves = _curves(rows)
     systems = sorted(curves)
-    fig, axes = plt.subplots(1, len(systems), figsize=(4.2 * len(systems), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(systems), figsize=(4.2 * len(systems), 3.9), squeeze=False)
     for ax, system in zip(axes[0], systems, strict=True):
         for method in sorted(curves[system]):
-            acr = averaged_cumulative_reward(curves[system][method])
-            mean, std = np.nanmean(acr, axis=0), np.nanstd(acr, axis=0)
+            cell = curves[system][method]
+            mean, low, high = stats.mean_curve_interval(cell, level=LEVEL)
             t = np.arange(1, mean.shape[0] + 1)
-            (line,) = ax.plot(t, mean, label=method)
-            ax.fill_between(
-                t, mean - 1.5 * std, mean + 1.5 * std, color=line.get_color(), alpha=0.15
-            )
+            (line,) = ax.plot(t, mean, label=f"{method} ({cell.seeds.size} seeds)")
+            ax.fill_between(t, low, high, color=line.get_color(), alpha=0.15)
         ax.set_title(system)
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("averaged cumulative reward")
     axes[0][-1].legend(fontsize=8)
-    fig.tight_layout()
+    fig.text(0.01, 0.01, caption(), fontsize=7, wrap=True, va="bottom")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -73,10 +79,15 @@ def table2(rows: list[dict]) -> str:
     """Per system and method: the best g found (R_max), its episode std (R_sigma), phi and psi.
 
     R_max is the best g over all seeds and iterations; "seeds' best" gives the mean ± std
-    over seeds of each seed's best g, and "Fig. 3 at n" Figure 3's end point: the mean ±
-    std over seeds of ``(1/n) sum_i g_i`` over each seed's ``n`` iterations.
+    over seeds of each seed's best g, and "Fig. 3 at n" Figure 3's end point: the mean over
+    seeds of ``(1/n) sum_i g_i`` over each seed's ``n`` iterations, with its percentile
+    bootstrap 95 % interval (:func:`experiments.stats.rank_against_best`, as ``stats.md``).
+
+    Raises:
+        ValueError: as :func:`experiments.stats.seed_curves`.
     """
-    curves = _curves(rows)
+    ranked = stats.rank_against_best(stats.seed_curves(rows), level=LEVEL)
+    end = {(s.system, s.method): s.end for cells in ranked.values() for s in cells}
     by_cell: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in rows:
         by_cell[(r["system"], r["method"])].append(r)
@@ -95,13 +106,13 @@ def table2(rows: list[dict]) -> str:
                 max(r["g"] for r in cell if r["seed"] == s)
                 for s in sorted({r["seed"] for r in cell})
             ]
-            final = averaged_cumulative_reward(curves[system][method])[:, -1]
+            final = end[(system, method)]
             values = {**best["phi"], **best["psi"]}
             names = names or list(values)
             body.append(
                 f"| {method} | {best['g']:.2f} | {best['g_std']:.2f} | "
                 f"{np.mean(per_seed):.2f} ± {np.std(per_seed):.2f} | "
-                f"{np.nanmean(final):.2f} ± {np.nanstd(final):.2f} | "
+                f"{final.mean:.2f} [{final.low:.2f}, {final.high:.2f}] | "
                 + " | ".join(f"{values[n]:.4g}" for n in names)
                 + " |"
             )
@@ -110,7 +121,7 @@ def table2(rows: list[dict]) -> str:
             "R_max",
             "R_sigma",
             "seeds' best (mean ± std)",
-            "Fig. 3 at n (mean ± std)",
+            f"Fig. 3 at n (mean [{100 * LEVEL:g} % CI])",
             *(names or []),
         ]
         lines += [

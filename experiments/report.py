@@ -1,7 +1,10 @@
-"""``python -m experiments.report``: Figure 3 and Table 2 from one or more sweeps' results.
+"""``python -m experiments.report``: Figure 3, Table 2 and their statistics from sweeps' results.
 
 Sweeps of different systems may use different settings (iterations, episode length)
-and so live in different output folders; this merges their ``results.csv`` files.
+and so live in different output folders; this merges their ``results.csv`` files and
+writes ``figure3.png``, ``table2.md`` and ``stats.md`` (:func:`experiments.stats.report`:
+end points and areas under the curves with bootstrap intervals, rank tests against the
+best method, the paper's section 5.4 claims).
 
     python -m experiments.report results/pendulum results/panda_reach --out results
 """
@@ -9,29 +12,65 @@ and so live in different output folders; this merges their ``results.csv`` files
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
-from experiments import plots, results
+from experiments import plots, results, stats
+
+__all__ = ["OUTPUTS", "main", "read_sweeps", "source", "write_outputs"]
+
+OUTPUTS = ("figure3.png", "table2.md", "stats.md")
+
+
+def source(path: Path, rows: int) -> str:
+    """How ``stats.md`` names a results file it read: its path, rows and SHA-256 prefix."""
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    return f"`{path}` ({rows} rows, sha256 {digest})"
+
+
+def read_sweeps(folders: Sequence[Path]) -> tuple[list[dict], list[str]]:
+    """The rows of every folder's ``results.csv``, and each file named by :func:`source`.
+
+    Raises:
+        ResultsError: a results file is missing or corrupt.
+    """
+    paths = [folder / "results.csv" for folder in folders]
+    parts = [results.read_results(path) for path in paths]
+    sources = [source(path, len(part)) for path, part in zip(paths, parts, strict=True)]
+    return [row for part in parts for row in part], sources
+
+
+def write_outputs(rows: list[dict], out_dir: Path, sources: Sequence[str] = ()) -> None:
+    """Write :data:`OUTPUTS` of ``rows`` into ``out_dir`` (the files atomically).
+
+    Raises:
+        ValueError: a (system, method, seed, iteration) appears twice, or a cell's seeds
+            hold different iterations (:func:`experiments.stats.seed_curves`).
+    """
+    table, text = plots.table2(rows), stats.report(rows, sources=sources)
+    plots.figure3(rows, out_dir / "figure3.png")
+    results.write_atomic(out_dir / "table2.md", table)
+    results.write_atomic(out_dir / "stats.md", text)
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m experiments.report", description=__doc__)
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep output folders")
-    parser.add_argument("--out", type=Path, required=True, help="where figure3.png, table2.md go")
+    parser.add_argument("--out", type=Path, required=True, help=f"where {', '.join(OUTPUTS)} go")
     args = parser.parse_args(argv)
-    rows = []
     try:
-        for folder in args.sweeps:
-            rows.extend(results.read_results(folder / "results.csv"))
-    except results.ResultsError as error:
+        rows, sources = read_sweeps(args.sweeps)
+        keys = [(r["system"], r["method"], r["seed"], r["iteration"]) for r in rows]
+        if len(keys) != len(set(keys)):
+            raise ValueError(
+                "the sweeps overlap: a (system, method, seed, iteration) appears twice"
+            )
+        write_outputs(rows, args.out, sources)
+    except (results.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")
-    keys = [(r["system"], r["method"], r["seed"], r["iteration"]) for r in rows]
-    if len(keys) != len(set(keys)):
-        sys.exit("error: the sweeps overlap: a (system, method, seed, iteration) appears twice")
-    plots.figure3(rows, args.out / "figure3.png")
-    results.write_atomic(args.out / "table2.md", plots.table2(rows))
-    print(f"{len(rows)} rows; figure3.png and table2.md in {args.out}", file=sys.stderr)
+    print(f"{len(rows)} rows; {', '.join(OUTPUTS)} in {args.out}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -11,9 +11,12 @@ from amppi.optim import registry
 
 def test_decode_maps_the_cube_to_table_1_ranges():
     task = make("pendulum")
-    params, psi = decode(task, jnp.array([0.0, 1.0, 0.0, 1.0]))
+    x = jnp.array([0.0, 1.0, 0.0, 1.0])
+    params, psi = task.decode(x)
     np.testing.assert_allclose([params.temperature, params.noise_std], [0.01, 10.0], rtol=1e-6)
     np.testing.assert_allclose([psi.mean[0], psi.std[0]], [0.5, 0.1], rtol=1e-6)
+    for ours, theirs in zip(decode(task, x), (params, psi), strict=True):  # the loop's alias
+        chex.assert_trees_all_equal(ours, theirs)
 
 
 def test_evaluate_is_jittable_and_never_recompiles_for_new_candidates():
@@ -23,7 +26,7 @@ def test_evaluate_is_jittable_and_never_recompiles_for_new_candidates():
     @jax.jit
     @chex.assert_max_traces(n=1)
     def objective(key, x):
-        return evaluate(key, *decode(task, x))
+        return evaluate(key, *task.decode(x))
 
     key = jax.random.key(0)
     values = []

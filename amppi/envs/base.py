@@ -5,6 +5,11 @@ a ``(P,)`` array of the uncertain physical parameters (rod length, mass scale,
 damping scale, obstacle size); it is always a traced argument, so a new ``theta``
 never recompiles. The same functions serve as MPPI's internal model (with a
 sampled ``theta_k`` per rollout) and as the "true" system (with ``Task.true_theta``).
+
+A :class:`Task` owns its search space x = (phi, psi) of Algorithm 3 and the map between
+the optimisers' unit cube and the controller's values: :meth:`Task.decode` gives
+``(MPPIParams, GammaParams)``, :meth:`Task.encode` inverts it, and
+:meth:`Task.named_values` names the decoded values for the results' rows.
 """
 
 from __future__ import annotations
@@ -13,8 +18,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from amppi.control.mppi import MPPIParams
+from amppi.distributions import GammaParams
 from amppi.spaces import Box, Dim
 
 __all__ = ["Env", "Task", "task_space"]
@@ -99,7 +107,68 @@ class Task:
 
     @property
     def space(self) -> Box:
+        """The search space x = (phi, psi) (:func:`task_space`), ``d`` dimensions."""
         return task_space(self)
+
+    def decode(self, x: Float[Array, "... d"]) -> tuple[MPPIParams, GammaParams]:
+        """Map unit-cube points to phi = (lambda, sigma_eps) and psi = (mean, std) of theta.
+
+        Where the task does not tune sigma_eps (the Panda), ``noise_std`` is used.
+
+        Args:
+            x: ``(..., d)`` points of ``[0, 1]^d`` (clipped to it), in :func:`task_space`'s
+                layout.
+
+        Returns:
+            ``MPPIParams`` with ``(...)`` temperature and noise std, and ``GammaParams``
+            with ``(..., P)`` mean and std (Gamma of section 5.2, one per uncertain parameter).
+        """
+        values = self.space.decode(x)
+        p = len(self.theta_names)
+        temperature = values[..., 0]
+        if self.noise_std_range is None:
+            noise_std = jnp.broadcast_to(
+                jnp.asarray(self.noise_std, values.dtype), values.shape[:-1]
+            )
+            first = 1
+        else:
+            noise_std = values[..., 1]
+            first = 2
+        mean = values[..., first : first + p]
+        std = values[..., first + p : first + 2 * p]
+        return MPPIParams(temperature, noise_std), GammaParams(mean, std)
+
+    def encode(self, params: MPPIParams, psi: GammaParams) -> Float[Array, "... d"]:
+        """The unit-cube points of (phi, psi): the inverse of :meth:`decode` on the space.
+
+        Args:
+            params: ``(...)`` temperature and noise std (ignored where not tuned).
+            psi: ``(..., P)`` Gamma mean and std.
+
+        Returns:
+            ``(..., d)`` points in :func:`task_space`'s layout (outside ``[0, 1]`` where a
+            value lies outside its range).
+        """
+        temperature = jnp.asarray(params.temperature)
+        phi = [temperature[..., None]]
+        if self.noise_std_range is not None:
+            phi.append(jnp.broadcast_to(params.noise_std, temperature.shape)[..., None])
+        return self.space.encode(jnp.concatenate([*phi, psi.mean, psi.std], axis=-1))
+
+    def named_values(self, x: Float[Array, "... d"]) -> dict[str, dict[str, Array]]:
+        """The decoded values of ``x`` by name, as the results' ``phi`` and ``psi`` columns.
+
+        Returns:
+            ``{"phi": {"temperature", "noise_std"}, "psi": {"<theta>_mean", "<theta>_std",
+            ...}}`` (per uncertain parameter, its mean then its std), each ``(...)``.
+        """
+        params, psi = self.decode(x)
+        named_psi = {}
+        for i, name in enumerate(self.theta_names):
+            named_psi[f"{name}_mean"] = psi.mean[..., i]
+            named_psi[f"{name}_std"] = psi.std[..., i]
+        phi = {"temperature": params.temperature, "noise_std": params.noise_std}
+        return {"phi": phi, "psi": named_psi}
 
 
 def task_space(task: Task) -> Box:

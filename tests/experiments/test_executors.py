@@ -16,7 +16,8 @@ ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
 
 from experiments import executors, results  # noqa: E402
-from experiments.sweep import SweepConfig, plan_groups, run_group, run_sweep  # noqa: E402
+from experiments.plan import plan_groups  # noqa: E402
+from experiments.sweep import SweepConfig, run_group, run_sweep  # noqa: E402
 from tests.experiments.test_sweep import TINY, without_time  # noqa: E402
 
 

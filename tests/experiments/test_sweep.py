@@ -1,10 +1,12 @@
 """A tiny sweep end to end: rows, plots, resume and CLI errors."""
 
+import dataclasses
 import json
 
 import pytest
 
-from experiments import results
+from amppi.optim import registry
+from experiments import cli, results
 from experiments.sweep import SweepConfig, parse_args, run_sweep
 
 TINY = dict(
@@ -28,10 +30,11 @@ def test_tiny_sweep_writes_rows_plots_and_resumes(tmp_path):
     rows = run_sweep(config)
     assert len(rows) == 2 * 3
     assert {(r["seed"], r["iteration"]) for r in rows} == {(s, t) for s in (0, 1) for t in range(3)}
-    for name in ("results.csv", "manifest.json", "figure3.png", "table2.md"):
+    for name in ("results.csv", "manifest.json", "figure3.png", "table2.md", "stats.md"):
         assert (tmp_path / name).stat().st_size > 0
     table = (tmp_path / "table2.md").read_text()
-    assert "| random |" in table and "Fig. 3 at n" in table
+    assert "| random |" in table and "Fig. 3 at n (mean [95 % CI])" in table
+    assert "| pendulum | **random** (best) | 2 |" in (tmp_path / "stats.md").read_text()
     revision = json.loads((tmp_path / "manifest.json").read_text())["git_revision"]
     assert revision.keys() == {"commit", "dirty"}  # None for both outside a git checkout
     assert revision["commit"] is None or len(revision["commit"]) == 40
@@ -91,3 +94,14 @@ def test_cli_errors_name_the_problem(argv, message, capsys):
     err = capsys.readouterr().err
     assert message in err
     assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("python -m")
+
+
+def test_every_config_field_has_one_flag_and_the_flags_default_to_the_config():
+    dests = [keywords.get("dest", flag[2:].replace("-", "_")) for flag, keywords in cli.FLAGS]
+    assert sorted(dests) == sorted(f.name for f in dataclasses.fields(SweepConfig))
+    assert parse_args([]) == SweepConfig()
+    config = parse_args(
+        ["--num-episodes", "3", "--set", "random.num_initial=0", "--num-initial", "0"]
+    )
+    assert (config.num_episodes, config.options) == (3, (("random", "num_initial", 0),))
+    assert parse_args(["--methods", "all", "--no-progress"]).methods == registry.NAMES

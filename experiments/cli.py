@@ -1,0 +1,329 @@
+"""The sweep's settings (:class:`SweepConfig`, validated) and its command line (:func:`parse_args`).
+
+Every :class:`SweepConfig` field has a flag of the same name (``num_episodes`` is
+``--num-episodes``), listed once in :data:`FLAGS` with its help; the defaults are the
+dataclass's. A config that does not validate raises ``ValueError`` naming the flag and
+the value; :func:`parse_args` turns that into argparse's exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from amppi import envs
+from amppi.loop import INITIAL_DESIGNS, EvalConfig, design_size
+from amppi.optim import registry as optim
+from experiments import executors, plan
+
+__all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "FLAGS", "SweepConfig", "parse_args"]
+
+DEFAULT_METHODS = ("random", "bore-mlp")
+EXIT_TIME_BUDGET = 3  # the exit status of a sweep stopped by --time-budget (rerun to resume)
+
+
+def _flag(name: str) -> str:
+    return f"--{name.replace('_', '-')}"
+
+
+def _check_names(config: SweepConfig) -> None:
+    for name, valid in (("systems", envs.NAMES), ("methods", optim.NAMES)):
+        chosen = getattr(config, name)
+        if not chosen:
+            raise ValueError(f"--{name} must name at least one of: {', '.join(valid)}")
+        unknown = [c for c in chosen if c not in valid]
+        if unknown:
+            raise ValueError(
+                f"unknown {name[:-1]} {', '.join(map(repr, unknown))}; "
+                f"valid names: {', '.join(valid)}"
+            )
+        if len(set(chosen)) != len(chosen):
+            raise ValueError(f"--{name} lists a name twice: {', '.join(chosen)}")
+
+
+def _check_sizes(config: SweepConfig) -> None:
+    required = ("seeds", "iterations", "num_episodes", "chunk_iterations")
+    optional = ("num_samples", "horizon", "episode_length")
+    for name in (*required, *optional):
+        value = getattr(config, name)
+        if name in optional and value is None:
+            continue
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"{_flag(name)} must be an integer >= 1, got {value!r}")
+
+
+def _check_run(config: SweepConfig) -> None:
+    """The watchdog, the time budget, the output folder and the executor."""
+    if not (isinstance(config.stall_timeout, int | float) and config.stall_timeout >= 0):
+        raise ValueError(f"--stall-timeout must be >= 0 seconds, got {config.stall_timeout!r}")
+    if config.time_budget is not None:
+        if not (isinstance(config.time_budget, int | float) and config.time_budget > 0):
+            raise ValueError(f"--time-budget must be > 0 seconds, got {config.time_budget!r}")
+        if config.executor != "local":
+            raise ValueError("--time-budget applies to --executor local only")
+    if ".." in Path(config.out).parts:
+        raise ValueError(f"--out must not contain '..' components, got {config.out!r}")
+    if config.executor not in executors.NAMES:
+        raise ValueError(
+            f"unknown executor {config.executor!r}; valid names: {', '.join(executors.NAMES)}"
+        )
+    if config.executor == "ray" and not config.address:
+        raise ValueError(
+            "--executor ray needs --address: HOST:PORT or ray://HOST:10001 of a running "
+            "cluster, 'auto' for the one this machine belongs to, or 'local' to start one"
+        )
+
+
+def _check_design(config: SweepConfig) -> None:
+    """The ``--set`` options' methods, and the shared initial design."""
+    for method, key, _ in config.options:
+        if method not in config.methods:
+            raise ValueError(
+                f"--set {method}.{key}: {method!r} is not among --methods "
+                f"({', '.join(config.methods)})"
+            )
+        if key == "num_initial" and config.num_initial > 0:
+            raise ValueError(
+                f"--set {method}.num_initial: the initial design is shared by every "
+                "method; set its size with --num-initial (0: each method its own)"
+            )
+    if config.initial_design not in INITIAL_DESIGNS:
+        raise ValueError(
+            f"--initial-design must be one of {', '.join(INITIAL_DESIGNS)}, "
+            f"got {config.initial_design!r}"
+        )
+    if isinstance(config.num_initial, bool) or not isinstance(config.num_initial, int):
+        raise ValueError(f"--num-initial must be an integer >= 0, got {config.num_initial!r}")
+    if config.num_initial < 0 or config.design_size() > config.iterations:
+        raise ValueError(
+            f"--num-initial must be between 0 and --iterations ({config.iterations}), "
+            f"got {config.num_initial}"
+        )
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """What a sweep runs; every field has a command-line flag of the same name."""
+
+    systems: tuple[str, ...] = ("pendulum",)
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    seeds: int = 2
+    iterations: int = 10
+    num_episodes: int = 10
+    num_samples: int | None = None
+    horizon: int | None = None
+    episode_length: int | None = None
+    out: str = "runs/default"
+    options: tuple[tuple[str, str, object], ...] = field(default_factory=tuple)
+    progress: bool = True
+    executor: str = "local"
+    address: str | None = None
+    stall_timeout: float = 900.0
+    chunk_iterations: int = 5
+    time_budget: float | None = None
+    num_initial: int = 5
+    initial_design: str = "uniform"
+
+    def __post_init__(self) -> None:
+        for check in (_check_names, _check_sizes, _check_run, _check_design):
+            check(self)
+        self._check_optimisers()
+
+    def design_size(self) -> int:
+        """The iterations of the shared initial design (see :func:`amppi.loop.design_size`)."""
+        return design_size(max(self.num_initial, 0), self.initial_design)
+
+    def factory_options(self, method: str) -> dict:
+        """The method's ``--set`` options, and ``num_initial`` of the shared initial design."""
+        shared = {"num_initial": self.design_size()} if self.num_initial > 0 else {}
+        return {**self.method_options(method), **shared}
+
+    def _check_optimisers(self) -> None:
+        """Build every method for every system now, so a bad option fails before any compute."""
+        for method in self.methods:
+            options = self.method_options(method)
+            for system in self.systems:
+                try:
+                    dim = plan.task(system).space.ndim
+                    optim.make(method, dim, self.iterations, **self.factory_options(method))
+                except (TypeError, ValueError) as error:
+                    given = " ".join(f"--set {method}.{k}={v!r}" for k, v in options.items())
+                    raise ValueError(f"{method}{f' ({given})' if given else ''}: {error}") from None
+
+    def method_options(self, method: str) -> dict:
+        return {key: value for m, key, value in self.options if m == method}
+
+    def eval_config(self) -> EvalConfig:
+        return EvalConfig(
+            num_samples=self.num_samples,
+            horizon=self.horizon,
+            num_episodes=self.num_episodes,
+            episode_length=self.episode_length,
+        )
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
+
+def _option(text: str) -> tuple[str, str, object]:
+    head, sep, value = text.partition("=")
+    method, dot, key = head.partition(".")
+    if not (sep and dot and method and key):
+        raise argparse.ArgumentTypeError(f"expected METHOD.KEY=VALUE, got {text!r}")
+    return method, key, optim.option_value(value)
+
+
+# (flag, argparse keywords): one row per SweepConfig field, in --help's order; a row
+# without a default takes the dataclass's
+FLAGS: tuple[tuple[str, dict], ...] = (
+    (
+        "--systems",
+        dict(
+            type=_names,
+            help=f"comma-separated systems, from: {', '.join(envs.NAMES)} (default: pendulum)",
+        ),
+    ),
+    (
+        "--methods",
+        dict(
+            type=_names,
+            help=f"comma-separated optimisers, from: {', '.join(optim.NAMES)} "
+            f"(default: {','.join(DEFAULT_METHODS)}); 'all' selects every one",
+        ),
+    ),
+    ("--seeds", dict(type=int, help="number of seeds, run as seeds 0..N-1 (default: %(default)s)")),
+    (
+        "--iterations",
+        dict(
+            type=int,
+            help="evaluations per run, n in Algorithm 3 (paper: 50; default: %(default)s)",
+        ),
+    ),
+    (
+        "--num-episodes",
+        dict(type=int, help="episodes n_e averaged per evaluation of g (paper section 5.4: 10)"),
+    ),
+    (
+        "--num-samples",
+        dict(type=int, help="MPPI rollouts K per control step (default: Table 1's M per system)"),
+    ),
+    ("--horizon", dict(type=int, help="MPPI horizon T (default: Table 1's per system)")),
+    (
+        "--episode-length",
+        dict(type=int, help="control steps per episode (default: 200; Panda 480)"),
+    ),
+    (
+        "--out",
+        dict(help="output folder; a rerun into it skips finished cells (default: %(default)s)"),
+    ),
+    (
+        "--set",
+        dict(
+            dest="options",
+            type=_option,
+            action="append",
+            default=[],
+            metavar="METHOD.KEY=VALUE",
+            help="an optimiser option, e.g. --set bore-mlp.epochs=200 (repeatable)",
+        ),
+    ),
+    (
+        "--no-progress",
+        dict(dest="progress", action="store_false", help="do not show progress bars"),
+    ),
+    (
+        "--executor",
+        dict(
+            choices=executors.NAMES,
+            help="local: run here, sharded over this host's devices; ray: one task per cell on "
+            "a Ray cluster (default: %(default)s)",
+        ),
+    ),
+    (
+        "--stall-timeout",
+        dict(
+            type=float,
+            metavar="SECONDS",
+            help="restart the sweep (it resumes) when no iteration has finished for this long "
+            "(or 10x the longest iteration so far) while the process sat idle: jaxlib's CPU "
+            "runtime can hang in a long scan; 0 never restarts (default: %(default)s)",
+        ),
+    ),
+    (
+        "--num-initial",
+        dict(
+            type=int,
+            metavar="N",
+            help="initial design: N uniform points per seed, the same for every method, "
+            "evaluated once and told to each before its first ask; 0: each method draws its "
+            "own (default: %(default)s)",
+        ),
+    ),
+    (
+        "--initial-design",
+        dict(
+            choices=INITIAL_DESIGNS,
+            help="uniform: the N points are the first N iterations; worst: of the N points only "
+            "the one with the lowest g is told, as iteration 0, so every method starts at the "
+            "same worst point (the paper's Figure 3) (default: %(default)s)",
+        ),
+    ),
+    (
+        "--chunk-iterations",
+        dict(
+            type=int,
+            metavar="N",
+            help="iterations per compiled chunk; the run's carry is checkpointed after each, so "
+            "a killed or stopped sweep resumes from its last chunk (default: %(default)s)",
+        ),
+    ),
+    (
+        "--time-budget",
+        dict(
+            type=float,
+            metavar="SECONDS",
+            help="stop cleanly after the last chunk that fits in this many seconds (estimated "
+            f"from the chunks so far), with exit status {EXIT_TIME_BUDGET}; rerun the same "
+            "command to resume",
+        ),
+    ),
+    (
+        "--address",
+        dict(
+            help="the Ray cluster for --executor ray: HOST:PORT, ray://HOST:10001, 'auto' (the "
+            "cluster this machine belongs to) or 'local' (start a private one for this run)"
+        ),
+    ),
+)
+
+
+def _defaults() -> dict:
+    """Each SweepConfig field's default, without building (and so validating) a config."""
+    return {
+        f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        for f in dataclasses.fields(SweepConfig)
+    }
+
+
+def parse_args(argv: list[str] | None = None) -> SweepConfig:
+    """Parse the command line into a validated :class:`SweepConfig` (exit 2 on bad input)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.sweep",
+        description="Tune MPPI's temperature, noise and Gamma model distribution with each "
+        "optimiser on the paper's systems (Algorithm 3), and write results, Figure 3, Table 2 "
+        "and their statistics.",
+    )
+    defaults = _defaults()
+    for flag, keywords in FLAGS:
+        dest = keywords.get("dest", flag[2:].replace("-", "_"))
+        parser.add_argument(flag, **{"default": defaults[dest], **keywords})
+    args = parser.parse_args(argv)
+    if args.methods == ("all",):
+        args.methods = optim.NAMES
+    try:
+        return SweepConfig(**{**vars(args), "options": tuple(args.options)})
+    except ValueError as error:
+        parser.error(str(error))

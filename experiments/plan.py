@@ -1,0 +1,90 @@
+"""What a sweep has left to do: its (system, method, seed) cells, grouped into compiled runs.
+
+A *cell* is one (system, method, seed): one file of rows (:func:`experiments.results.cell_path`).
+A :class:`Group` is the cells that one compiled run computes, its methods in lock-step and
+its seeds vmapped; :func:`plan_groups` groups the unfinished cells as an executor wants
+them (:data:`experiments.executors.GROUPING`).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+from amppi import envs
+from amppi.envs.base import Task
+from experiments import results
+
+__all__ = ["GROUPINGS", "Group", "Planned", "cells", "plan_groups", "task"]
+
+GROUPINGS = ("system", "method", "cell")
+
+
+class Planned(Protocol):
+    """What planning reads of a sweep's config (:class:`experiments.cli.SweepConfig`)."""
+
+    @property
+    def systems(self) -> tuple[str, ...]: ...
+
+    @property
+    def methods(self) -> tuple[str, ...]: ...
+
+    @property
+    def seeds(self) -> int: ...
+
+
+@functools.cache
+def task(system: str) -> Task:
+    """The system's task, built once per process (an MJX system loads its model)."""
+    return envs.make(system)
+
+
+@dataclass(frozen=True)
+class Group:
+    """Cells computed by one compiled run: ``methods`` in lock-step x vmapped ``seeds``.
+
+    ``cells`` are the (method, seed) pairs to write; the product may hold more, whose
+    results are identical to their finished files and are not rewritten. ``name``
+    places the group's checkpoint (``OUT/checkpoints/<name>.npz``): the system, or the
+    system and method, or the cell, as the grouping decided.
+    """
+
+    system: str
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    cells: tuple[tuple[str, int], ...]
+    name: str = ""
+
+
+def cells(config: Planned) -> list[tuple[str, str, int]]:
+    """Every (system, method, seed) of the sweep, in the order of ``results.csv``."""
+    return [(s, m, k) for s in config.systems for m in config.methods for k in range(config.seeds)]
+
+
+def plan_groups(config: Planned, out_dir: Path, grouping: str = "system") -> list[Group]:
+    """The unfinished cells, grouped: ``system`` (all of a system's cells in one call),
+    ``method`` (one call per system and method) or ``cell`` (one call per cell)."""
+    if grouping not in GROUPINGS:
+        raise ValueError(f"grouping must be 'system', 'method' or 'cell', got {grouping!r}")
+    groups = []
+    for system in config.systems:
+        missing = [
+            (method, seed)
+            for method in config.methods
+            for seed in range(config.seeds)
+            if not results.cell_path(out_dir, system, method, seed).exists()
+        ]
+        if grouping == "cell":
+            parts = [([cell], f"{system}/{cell[0]}/seed{cell[1]}") for cell in missing]
+        elif grouping == "method":
+            parts = [([c for c in missing if c[0] == m], f"{system}/{m}") for m in config.methods]
+        else:
+            parts = [(missing, system)]
+        for part, name in parts:
+            if part:
+                methods = tuple(m for m in config.methods if any(c[0] == m for c in part))
+                seeds = tuple(sorted({seed for _, seed in part}))
+                groups.append(Group(system, methods, seeds, tuple(part), name))
+    return groups

@@ -1,0 +1,177 @@
+"""What a sweep may reuse: finished cells and checkpoints made under the same settings.
+
+A run's *settings record* (:func:`settings`) names all that shapes its numbers; a
+finished cell keeps it beside its CSV (:func:`cell_record`) and a checkpoint in its
+manifest. Before any compute the sweep checks every finished cell
+(:func:`check_finished_cells`), and before a group runs, whether its checkpoint can be
+resumed (:func:`resume_from`); what does not fit is refused with the differing fields
+named (:func:`experiments.provenance.differences`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from amppi.optim import registry as optim
+from experiments import checkpoint, machine, plan, provenance, results
+from experiments.cli import SweepConfig
+from experiments.plan import Group
+
+__all__ = [
+    "cell_record",
+    "check_finished_cells",
+    "checkpoint_path",
+    "code_record",
+    "remove_checkpoint",
+    "resume_from",
+    "settings",
+]
+
+
+def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
+    """The settings record of a run of ``methods`` on ``system``: all that shapes its numbers.
+
+    The system's Task fields (Table 1 ranges, true theta, default sizes), the
+    evaluation sizes in effect, the iterations, and each method's random stream and
+    ``--set`` options (:mod:`experiments.provenance` compares records on resume).
+    Chunking, progress, executors and the watchdog do not change a number and are
+    not part of it.
+    """
+    task = plan.task(system)
+    evaluation = config.eval_config()
+    return provenance.jsonable(
+        {
+            "system": {
+                f.name: getattr(task, f.name) for f in dataclasses.fields(task) if f.name != "env"
+            },
+            "evaluation": {
+                "num_samples": evaluation.num_samples or task.num_samples,
+                "horizon": evaluation.horizon or task.horizon,
+                "num_episodes": evaluation.num_episodes or task.num_episodes,
+                "episode_length": evaluation.episode_length or task.episode_length,
+            },
+            "iterations": config.iterations,
+            "initial_design": {"num_initial": config.num_initial, "kind": config.initial_design},
+            "methods": {
+                m: {"id": optim.NAMES.index(m), "options": config.method_options(m)}
+                for m in methods
+            },
+        }
+    )
+
+
+def code_record() -> dict:
+    """The amppi sources' fingerprint and the checkout's git revision."""
+    return {"amppi_sha256": provenance.code_fingerprint(), "git": machine.git_revision()}
+
+
+def cell_record(config: SweepConfig, system: str, method: str, seed: int) -> dict:
+    """What a finished cell's JSON holds: its settings (compared on resume) and provenance."""
+    return {
+        "cell": {"system": system, "method": method, "seed": seed},
+        "settings": settings(config, system, (method,)),
+        "code": code_record(),
+        "versions": machine.versions(),
+        "device": machine.description(),
+    }
+
+
+def check_finished_cells(config: SweepConfig, out_dir: Path) -> None:
+    """Validate every finished cell of the sweep before any compute.
+
+    Raises:
+        ResultsError: a cell is corrupt, has no settings record, or was computed
+            under settings other than ``config``'s (the differing fields named).
+    """
+    other_code = []
+    for system in config.systems:
+        for method in config.methods:
+            expected = settings(config, system, (method,))
+            for seed in range(config.seeds):
+                path = results.cell_path(out_dir, system, method, seed)
+                if not path.exists():
+                    continue
+                results.read_cell(path, system, method, seed, config.iterations)
+                record = results.read_settings(path)
+                found = provenance.differences(record.get("settings", {}), expected)
+                if found:
+                    raise results.ResultsError(
+                        f"{path}: computed under other settings than this run's: "
+                        f"{'; '.join(found)}. Rerun with the settings it was made with, "
+                        "use another --out, or delete the cell to recompute it"
+                    )
+                if record.get("code", {}).get("amppi_sha256") != provenance.code_fingerprint():
+                    other_code.append(path)
+    if other_code:
+        print(
+            f"warning: {len(other_code)} finished cell(s) were computed by other amppi code "
+            f"(e.g. {other_code[0]}); they are kept, and each cell's JSON names its code",
+            file=sys.stderr,
+        )
+
+
+def checkpoint_path(out_dir: Path, group: Group) -> Path:
+    return out_dir / "checkpoints" / f"{group.name or group.system}.npz"
+
+
+def _cells_finished(out_dir: Path, system: str, methods, seeds) -> bool:
+    return all(results.cell_path(out_dir, system, m, s).exists() for m in methods for s in seeds)
+
+
+def resume_from(config: SweepConfig, group: Group, out_dir: Path) -> dict | None:
+    """The manifest of the group's checkpoint if the run can go on from it, else ``None``.
+
+    A checkpoint of this group's methods and seeds, made by this code under these
+    settings, is resumed. A finished one (every iteration done, killed while its cells
+    were written) serves any group whose cells it holds. A finished one whose cells are
+    all written is stale and deleted. Anything else is refused.
+
+    Raises:
+        CheckpointError: unreadable, or made under other settings, code, methods or
+            seeds (every difference named).
+    """
+    path = checkpoint_path(out_dir, group)
+    if not path.exists():
+        return None
+    manifest = checkpoint.read_manifest(path)
+    methods, seeds = tuple(manifest["methods"]), tuple(manifest["seeds"])
+    shared = [m for m in methods if m in group.methods]
+    recorded = dict(manifest["settings"])
+    recorded["methods"] = {m: v for m, v in recorded["methods"].items() if m in shared}
+    found = provenance.differences(recorded, settings(config, group.system, shared))
+    if manifest["code"]["amppi_sha256"] != provenance.code_fingerprint():
+        found.append(
+            f"code: amppi sources {manifest['code']['amppi_sha256'][:12]} there, "
+            f"{provenance.code_fingerprint()[:12]} now (git {manifest['code']['git']} there)"
+        )
+    complete = manifest["iteration"] == config.iterations
+    holds = set(group.methods) <= set(methods) and set(group.seeds) <= set(seeds)
+    if not found and ((methods, seeds) == (group.methods, group.seeds) or (complete and holds)):
+        return manifest
+    if not found and complete and _cells_finished(out_dir, group.system, methods, seeds):
+        remove_checkpoint(out_dir, path)
+        return None
+    if (methods, seeds) != (group.methods, group.seeds):
+        found.append(
+            f"methods {list(methods)} x seeds {list(seeds)} there, "
+            f"{list(group.methods)} x {list(group.seeds)} now (the unfinished cells)"
+        )
+    raise checkpoint.CheckpointError(
+        f"{path}: checkpoint of another run, at iteration {manifest['iteration']} of "
+        f"{manifest['iterations']}: {'; '.join(found)}. Rerun with the settings it was made "
+        "with to finish it, or delete it to start this group from iteration 0"
+    )
+
+
+def remove_checkpoint(out_dir: Path, path: Path) -> None:
+    """Delete a finished group's checkpoint and the folders it leaves empty."""
+    path.unlink()
+    folder, root = path.parent, out_dir / "checkpoints"
+    while folder.is_relative_to(root) and not any(folder.iterdir()):
+        folder.rmdir()
+        if folder == root:
+            break
+        folder = folder.parent

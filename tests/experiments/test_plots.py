@@ -1,0 +1,126 @@
+"""Figure 3, Table 2 and stats.md from results rows: files written, columns and intervals."""
+
+import numpy as np
+import pytest
+
+from experiments import plots, report, results, stats
+
+ITERATIONS = 4
+
+
+def make_rows(system="pendulum", methods=("random", "bore-mlp"), seeds=3, shift=0.0):
+    """Rows as the sweep writes them; method ``m`` of seed ``s`` has g = -(10 + s) + 5 m."""
+    rows = []
+    for m, method in enumerate(methods):
+        for seed in range(seeds):
+            for t in range(ITERATIONS):
+                g = -(10.0 + seed) + 5.0 * m + shift + 0.5 * t
+                rows.append(
+                    {
+                        "system": system,
+                        "method": method,
+                        "seed": seed,
+                        "iteration": t,
+                        "g": g,
+                        "g_std": 1.0,
+                        "x": [0.5, 0.5],
+                        "phi": {"temperature": 1.0 + t, "noise_std": 2.0},
+                        "psi": {"length_mean": 1.0, "length_std": 0.01},
+                        "nonfinite_rollouts": 0,
+                        "kept_plan_steps": 0,
+                        "elapsed_s": float(t),
+                    }
+                )
+    return rows
+
+
+def table_rows(table: str) -> tuple[list[str], dict[str, list[str]]]:
+    lines = [line for line in table.splitlines() if line.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    body = {}
+    for line in lines[1:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        body[cells[0]] = cells
+    return header, body
+
+
+def test_table2_gives_figure_3_s_end_point_with_its_bootstrap_interval():
+    rows = make_rows()
+    header, body = table_rows(plots.table2(rows))
+    assert header[:5] == [
+        "method",
+        "R_max",
+        "R_sigma",
+        "seeds' best (mean ± std)",
+        "Fig. 3 at n (mean [95 % CI])",
+    ]
+    assert header[5:] == ["temperature", "noise_std", "length_mean", "length_std"]
+    ranked = stats.rank_against_best(stats.seed_curves(rows))
+    for s in ranked["pendulum"]:
+        end = body[s.method][4]
+        assert end == f"{s.end.mean:.2f} [{s.end.low:.2f}, {s.end.high:.2f}]"
+        assert s.end.low < s.end.mean < s.end.high  # three distinct seeds: a real interval
+    # bore-mlp's seeds: g = -5 - seed + t/2, so its end point mean is -6 + 0.75
+    assert body["bore-mlp"][4].startswith("-5.25 [")
+    assert body["bore-mlp"][1] == "-3.50"  # R_max: seed 0's last iteration
+    assert body["bore-mlp"][5] == "4"  # the best point's temperature
+
+
+def test_figure3_and_table2_come_from_the_stats_curves():
+    rows = make_rows()
+    curves = plots._curves(rows)
+    cell = stats.seed_curves(rows)[("pendulum", "random")]
+    np.testing.assert_array_equal(curves["pendulum"]["random"].g, cell.g)
+    assert plots.averaged_cumulative_reward is stats.averaged_cumulative_reward
+    assert "bootstrap 95 % intervals" in plots.caption()
+
+
+def test_figure3_writes_a_png_with_one_panel_per_system(tmp_path):
+    path = tmp_path / "sub" / "figure3.png"
+    plots.figure3(make_rows() + make_rows(system="fetch_reach"), path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def write_sweep(folder, rows):
+    cells = sorted({(r["system"], r["method"], r["seed"]) for r in rows})
+    for system, method, seed in cells:
+        cell = [r for r in rows if (r["system"], r["method"], r["seed"]) == (system, method, seed)]
+        results.write_cell(results.cell_path(folder, system, method, seed), cell, {})
+    results.merge_cells(folder, cells, ITERATIONS)
+
+
+def test_report_writes_figure_table_and_stats_of_several_sweeps(tmp_path, capsys):
+    write_sweep(tmp_path / "a", make_rows())
+    write_sweep(tmp_path / "b", make_rows(system="panda_reach", shift=-50.0))
+    report.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")])
+    for name in report.OUTPUTS:
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    text = (tmp_path / "out" / "stats.md").read_text()
+    assert text.count("- source: `") == 2 and "(24 rows, sha256 " in text
+    assert "| panda_reach | **bore-mlp** (best) | 3 |" in text
+    assert "### panda_reach" in (tmp_path / "out" / "table2.md").read_text()
+    assert "stats.md" in capsys.readouterr().err
+
+
+def test_report_refuses_overlapping_sweeps(tmp_path):
+    write_sweep(tmp_path / "a", make_rows())
+    write_sweep(tmp_path / "b", make_rows())
+    with pytest.raises(SystemExit, match="error: the sweeps overlap"):
+        report.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
+
+
+def test_report_names_a_cell_whose_seeds_hold_different_iterations(tmp_path):
+    write_sweep(tmp_path, make_rows())
+    path = tmp_path / "results.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    kept = [
+        line
+        for line in lines
+        if not line.startswith(("pendulum,random,1,1,", "pendulum,random,1,2,"))
+    ]
+    assert len(kept) == len(lines) - 2
+    path.write_text("".join(kept))
+    with pytest.raises(SystemExit, match="pendulum/random seed 1 has 2 of iterations 0..3"):
+        report.main([str(tmp_path), "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
