@@ -31,7 +31,6 @@ __all__ = [
     "RunResult",
     "INITIAL_DESIGNS",
     "concatenate",
-    "decode",
     "design_size",
     "make_chunked_run",
     "make_controller",
@@ -64,11 +63,6 @@ class EvalConfig:
     horizon: int | None = None
     num_episodes: int | None = None
     episode_length: int | None = None
-
-
-def decode(task: Task, x: Float[Array, " d"]) -> tuple[MPPIParams, GammaParams]:
-    """``task.decode(x)`` (:meth:`amppi.envs.base.Task.decode`), kept for its callers."""
-    return task.decode(x)
 
 
 def make_controller(

@@ -18,12 +18,12 @@ xla_flags.configure()
 import jax  # noqa: E402
 
 from amppi import envs  # noqa: E402
-from amppi.loop import EvalConfig, decode, make_evaluate  # noqa: E402
+from amppi.loop import EvalConfig, make_evaluate  # noqa: E402
 from benchmarks.common import emit_table, machine  # noqa: E402
 
 
 def objective(task, evaluate):
-    return lambda key, x: evaluate(key, *decode(task, x))[0]
+    return lambda key, x: evaluate(key, *task.decode(x))[0]
 
 
 def main() -> None:

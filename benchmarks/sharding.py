@@ -87,7 +87,7 @@ import numpy as np  # noqa: E402
 from amppi import envs, sharding  # noqa: E402
 from amppi.control import Controller  # noqa: E402
 from amppi.envs.base import Task  # noqa: E402
-from amppi.loop import decode, make_controller  # noqa: E402
+from amppi.loop import make_controller  # noqa: E402
 from benchmarks.common import machine  # noqa: E402
 
 
@@ -98,7 +98,7 @@ def closed_loop(task: Task, controller: Controller, steps: int):
     """
     env = task.env
     true_theta = jnp.asarray(task.true_theta)
-    params, psi = decode(task, jnp.full((task.space.ndim,), 0.5))
+    params, psi = task.decode(jnp.full((task.space.ndim,), 0.5))
 
     def episode(key):
         def control_step(carry, step_key):

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from amppi import envs
+from amppi.envs.base import Task
 from amppi.loop import INITIAL_DESIGNS, EvalConfig, design_size
 from amppi.optim import registry as optim
 from experiments import executors, plan
@@ -76,6 +77,24 @@ def _check_run(config: SweepConfig) -> None:
         )
 
 
+def _check_system_options(config: SweepConfig) -> None:
+    """Every ``--system-option`` names a chosen system and builds (e.g. a known solver)."""
+    for system, key, _ in config.system_options:
+        if system not in config.systems:
+            raise ValueError(
+                f"--system-option {system}.{key}: {system!r} is not among --systems "
+                f"({', '.join(config.systems)})"
+            )
+    for system in config.systems:
+        options = config.system_options_for(system)
+        if options:
+            try:
+                plan.task(system, options)
+            except (TypeError, ValueError) as error:
+                given = " ".join(f"--system-option {system}.{k}={v!r}" for k, v in options)
+                raise ValueError(f"{system} ({given}): {error}") from None
+
+
 def _check_design(config: SweepConfig) -> None:
     """The ``--set`` options' methods, and the shared initial design."""
     for method, key, _ in config.options:
@@ -117,6 +136,7 @@ class SweepConfig:
     episode_length: int | None = None
     out: str = "runs/default"
     options: tuple[tuple[str, str, object], ...] = field(default_factory=tuple)
+    system_options: tuple[tuple[str, str, object], ...] = field(default_factory=tuple)
     progress: bool = True
     executor: str = "local"
     address: str | None = None
@@ -127,7 +147,7 @@ class SweepConfig:
     initial_design: str = "uniform"
 
     def __post_init__(self) -> None:
-        for check in (_check_names, _check_sizes, _check_run, _check_design):
+        for check in (_check_names, _check_sizes, _check_run, _check_system_options, _check_design):
             check(self)
         self._check_optimisers()
 
@@ -146,11 +166,19 @@ class SweepConfig:
             options = self.method_options(method)
             for system in self.systems:
                 try:
-                    dim = plan.task(system).space.ndim
+                    dim = self.task(system).space.ndim
                     optim.make(method, dim, self.iterations, **self.factory_options(method))
                 except (TypeError, ValueError) as error:
                     given = " ".join(f"--set {method}.{k}={v!r}" for k, v in options.items())
                     raise ValueError(f"{method}{f' ({given})' if given else ''}: {error}") from None
+
+    def task(self, system: str) -> Task:
+        """The system's task under its ``--system-option`` values (built once per process)."""
+        return plan.task(system, self.system_options_for(system))
+
+    def system_options_for(self, system: str) -> tuple[tuple[str, object], ...]:
+        """The system's ``--system-option`` pairs, sorted: the key of :func:`plan.task`."""
+        return tuple(sorted((k, v) for s, k, v in self.system_options if s == system))
 
     def method_options(self, method: str) -> dict:
         return {key: value for m, key, value in self.options if m == method}
@@ -228,6 +256,19 @@ FLAGS: tuple[tuple[str, dict], ...] = (
             default=[],
             metavar="METHOD.KEY=VALUE",
             help="an optimiser option, e.g. --set bore-mlp.epochs=200 (repeatable)",
+        ),
+    ),
+    (
+        "--system-option",
+        dict(
+            dest="system_options",
+            type=_option,
+            action="append",
+            default=[],
+            metavar="SYSTEM.KEY=VALUE",
+            help="a system option, passed to amppi.envs.make: e.g. --system-option "
+            "half_cheetah.solver=default (MuJoCo's own Newton 100 / 50 instead of the chosen "
+            "fast setting) or panda_reach.cost=storm (repeatable)",
         ),
     ),
     (
@@ -324,6 +365,12 @@ def parse_args(argv: list[str] | None = None) -> SweepConfig:
     if args.methods == ("all",):
         args.methods = optim.NAMES
     try:
-        return SweepConfig(**{**vars(args), "options": tuple(args.options)})
+        return SweepConfig(
+            **{
+                **vars(args),
+                "options": tuple(args.options),
+                "system_options": tuple(args.system_options),
+            }
+        )
     except ValueError as error:
         parser.error(str(error))

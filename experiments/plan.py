@@ -36,9 +36,10 @@ class Planned(Protocol):
 
 
 @functools.cache
-def task(system: str) -> Task:
-    """The system's task, built once per process (an MJX system loads its model)."""
-    return envs.make(system)
+def task(system: str, options: tuple[tuple[str, object], ...] = ()) -> Task:
+    """The system's task under ``options`` (``envs.make``'s keywords as sorted pairs, e.g.
+    ``(("solver", "default"),)``), built once per process (an MJX system loads its model)."""
+    return envs.make(system, **dict(options))
 
 
 @dataclass(frozen=True)

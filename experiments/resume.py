@@ -11,12 +11,14 @@ named (:func:`experiments.provenance.differences`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from amppi import envs
 from amppi.optim import registry as optim
-from experiments import checkpoint, machine, plan, provenance, results
+from experiments import checkpoint, machine, provenance, results
 from experiments.cli import SweepConfig
 from experiments.plan import Group
 
@@ -31,6 +33,12 @@ __all__ = [
 ]
 
 
+@functools.cache
+def _solver_record(system: str, solver: object) -> dict | None:
+    """The MJX solver options a system runs with (None without MJX), loaded once."""
+    return envs.solver_settings(system, solver) if system in envs.MJX_SYSTEMS else None
+
+
 def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     """The settings record of a run of ``methods`` on ``system``: all that shapes its numbers.
 
@@ -40,13 +48,16 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     Chunking, progress, executors and the watchdog do not change a number and are
     not part of it.
     """
-    task = plan.task(system)
+    task = config.task(system)
     evaluation = config.eval_config()
+    options = dict(config.system_options_for(system))
     return provenance.jsonable(
         {
             "system": {
                 f.name: getattr(task, f.name) for f in dataclasses.fields(task) if f.name != "env"
             },
+            "system_options": options,
+            "solver": _solver_record(system, options.get("solver")),
             "evaluation": {
                 "num_samples": evaluation.num_samples or task.num_samples,
                 "horizon": evaluation.horizon or task.horizon,

@@ -205,7 +205,7 @@ def _host(tree, count: int):
 
 def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str], progress: _Progress):
     """The :class:`~amppi.loop.ChunkedRun` of ``methods`` in lock-step on ``system``."""
-    task = plan.task(system)
+    task = config.task(system)
     optimisers = [
         optim.make(m, task.space.ndim, config.iterations, **config.factory_options(m))
         for m in methods
@@ -232,7 +232,7 @@ def _write_cells(
     elapsed: np.ndarray,
 ) -> None:
     """Write the group's cells out of the run's ``(seeds, methods, n, ...)`` history."""
-    task = plan.task(group.system)
+    task = config.task(group.system)
     for m, method in enumerate(methods):
         for s, seed in enumerate(seeds):
             if (method, seed) in group.cells:

@@ -5,7 +5,7 @@ import numpy as np
 
 from amppi.distributions import GammaParams
 from amppi.envs import make
-from amppi.loop import EvalConfig, concatenate, decode, make_chunked_run, make_evaluate, make_run
+from amppi.loop import EvalConfig, concatenate, make_chunked_run, make_evaluate, make_run
 from amppi.optim import registry
 
 
@@ -15,8 +15,6 @@ def test_decode_maps_the_cube_to_table_1_ranges():
     params, psi = task.decode(x)
     np.testing.assert_allclose([params.temperature, params.noise_std], [0.01, 10.0], rtol=1e-6)
     np.testing.assert_allclose([psi.mean[0], psi.std[0]], [0.5, 0.1], rtol=1e-6)
-    for ours, theirs in zip(decode(task, x), (params, psi), strict=True):  # the loop's alias
-        chex.assert_trees_all_equal(ours, theirs)
 
 
 def test_evaluate_is_jittable_and_never_recompiles_for_new_candidates():

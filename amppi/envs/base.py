@@ -43,13 +43,11 @@ class Env(NamedTuple):
             taking ``action`` in ``state`` (gym convention: on the state before
             the step). ``theta`` enters only where the cost depends on it (the
             Panda's obstacle size).
-        observe: ``observe(state) -> (obs_dim,)``, a flat view for logging.
     """
 
     reset: Callable[[Array, Theta], State]
     step: Callable[[State, Action, Theta], State]
     reward: Callable[[State, Action, Theta], Array]
-    observe: Callable[[State], Array]
 
 
 @dataclass(frozen=True)

@@ -191,11 +191,7 @@ def make_env(
         del action, theta
         return -jnp.linalg.norm(state.site_xpos[grip] - goal)
 
-    def observe(state: mjx.Data) -> Float[Array, " 36"]:
-        """The grip position, the goal, then ``qpos`` and ``qvel`` (15 each)."""
-        return jnp.concatenate([state.site_xpos[grip], goal, state.qpos, state.qvel])
-
-    return Env(reset=reset, step=step, reward=reward, observe=observe)
+    return Env(reset=reset, step=step, reward=reward)
 
 
 def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:

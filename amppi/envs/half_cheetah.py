@@ -138,11 +138,7 @@ def make_env(
         forward = config.forward_reward_weight * state.qvel[0]
         return forward - config.ctrl_cost_weight * jnp.sum(jnp.clip(action, -1.0, 1.0) ** 2)
 
-    def observe(state: mjx.Data) -> Float[Array, " 17"]:
-        """gymnasium's observation: ``qpos[1:]`` (root x excluded) and ``qvel``."""
-        return jnp.concatenate([state.qpos[1:], state.qvel])
-
-    return Env(reset=reset, step=step, reward=reward, observe=observe)
+    return Env(reset=reset, step=step, reward=reward)
 
 
 def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:

@@ -330,7 +330,7 @@ class PandaReach(NamedTuple):
     """The task's :class:`Env` and the geometry its tests and plots need.
 
     Attributes:
-        env: reset / step / reward / observe.
+        env: reset / step / reward.
         end_effector: ``end_effector(state) -> (3,)`` world position of the end effector.
         clearance: ``clearance(state, theta) -> (S,)`` signed distance from each
             collision sphere's surface to the box of size ``theta`` (negative inside).
@@ -527,12 +527,8 @@ def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
             cost = cost + term
         return -cost
 
-    def observe(state: PandaState) -> Float[Array, " 17"]:
-        """Joint angles, joint velocities and end-effector position, ``(7 + 7 + 3,)``."""
-        return jnp.concatenate([state.qpos, state.qvel, end_effector(state)])
-
     return PandaReach(
-        env=Env(reset=reset, step=step, reward=reward, observe=observe),
+        env=Env(reset=reset, step=step, reward=reward),
         end_effector=end_effector,
         clearance=clearance,
         cost_terms=cost_terms,

@@ -60,13 +60,8 @@ def reward(
     return -(angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * u**2)
 
 
-def observe(state: Float[Array, " 2"]) -> Float[Array, " 3"]:
-    """gymnasium's observation ``(cos th, sin th, thdot)``."""
-    return jnp.stack([jnp.cos(state[0]), jnp.sin(state[0]), state[1]])
-
-
 def make_env() -> Env:
-    return Env(reset=reset, step=step, reward=reward, observe=observe)
+    return Env(reset=reset, step=step, reward=reward)
 
 
 def make_task(**overrides) -> Task:

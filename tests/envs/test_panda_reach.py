@@ -236,8 +236,6 @@ def test_task_metadata_matches_table_1():
         "box_z_std",
     )
     assert make("panda_reach", num_episodes=1).num_episodes == 1
-    observation = task.env.observe(task.env.reset(jax.random.key(0), TRUE_THETA))
-    assert observation.shape == (17,)
 
 
 def test_config_validation():

@@ -85,6 +85,15 @@ def test_corrupt_cell_is_reported_not_dropped(tmp_path):
         (["--num-initial", "-1"], "--num-initial must be between 0 and --iterations"),
         (["--set", "random.num_initial=2"], "set its size with --num-initial"),
         (["--initial-design", "best"], "invalid choice: 'best'"),
+        (
+            ["--system-option", "panda_reach.cost=storm"],
+            "--system-option panda_reach.cost: 'panda_reach' is not among --systems (pendulum)",
+        ),
+        (["--system-option", "pendulum.solver=default"], "system 'pendulum' has no MJX solver"),
+        (
+            ["--systems", "panda_reach", "--system-option", "panda_reach.cost=stom"],
+            "panda_reach (--system-option panda_reach.cost='stom'): unknown Panda cost 'stom'",
+        ),
     ],
 )
 def test_cli_errors_name_the_problem(argv, message, capsys):
@@ -105,3 +114,24 @@ def test_every_config_field_has_one_flag_and_the_flags_default_to_the_config():
     )
     assert (config.num_episodes, config.options) == (3, (("random", "num_initial", 0),))
     assert parse_args(["--methods", "all", "--no-progress"]).methods == registry.NAMES
+
+
+def test_a_system_option_builds_its_task_and_enters_the_settings_record():
+    from experiments import resume
+
+    ours = parse_args(["--systems", "panda_reach", "--iterations", "6"])
+    storm = parse_args(
+        [
+            "--systems",
+            "panda_reach",
+            "--iterations",
+            "6",
+            "--system-option",
+            "panda_reach.cost=storm",
+        ]
+    )
+    assert storm.system_options == (("panda_reach", "cost", "storm"),)
+    assert storm.task("panda_reach") is not ours.task("panda_reach")
+    records = [resume.settings(c, "panda_reach", ("random",)) for c in (ours, storm)]
+    assert records[0]["system_options"] == {} and records[1]["system_options"] == {"cost": "storm"}
+    assert records[0]["solver"] is None  # the Panda is kinematic: no MJX solver

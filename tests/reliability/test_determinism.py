@@ -11,13 +11,13 @@ from amppi import xla_flags
 xla_flags.configure()
 import jax, numpy as np
 from amppi.envs import make
-from amppi.loop import EvalConfig, decode, make_evaluate
+from amppi.loop import EvalConfig, make_evaluate
 from amppi.optim import registry
 from amppi.loop import make_run
 
 task = make("pendulum")
 evaluate = jax.jit(make_evaluate(task, EvalConfig(num_episodes=2, episode_length=20)))
-g, metrics = evaluate(jax.random.key(3), *decode(task, jax.numpy.full(4, 0.4)))
+g, metrics = evaluate(jax.random.key(3), *task.decode(jax.numpy.full(4, 0.4)))
 run = jax.jit(make_run(task, [registry.make("random", 4, 3)], [0], 3,
                        EvalConfig(num_episodes=2, episode_length=10)))
 result = run(jax.random.key(7))

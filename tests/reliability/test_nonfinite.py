@@ -25,7 +25,7 @@ def diverging_pendulum(threshold: float):
         next_state = base.step(state, action, theta)
         return jnp.where(theta[0] > threshold, jnp.nan, next_state)
 
-    env = Env(reset=base.reset, step=step, reward=base.reward, observe=base.observe)
+    env = Env(reset=base.reset, step=step, reward=base.reward)
     return dataclasses.replace(task, env=env)
 
 
