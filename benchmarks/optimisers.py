@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 
 from amppi.optim import NAMES, get, make  # noqa: E402
 from amppi.optim.registry import option_value  # noqa: E402
-from amppi.optim.test_functions import (  # noqa: E402
+from amppi.optim.synthetic import (  # noqa: E402
     BRANIN,
     HARTMANN6,
     HETERO_BRANIN,

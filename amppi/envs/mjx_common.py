@@ -58,7 +58,7 @@ def load_model(package: str, relative_path: str) -> mujoco.MjModel:
     """Compile an MJCF file shipped inside an installed Python package.
 
     ``geom_margin`` and ``geom_gap`` are set to zero: MJX mishandles non-zero
-    margins on some geom pairs (DESIGN.md, "Dependencies and traps").
+    margins on some geom pairs (found when the MJX systems were written, 2026-12-13).
 
     Args:
         package: an importable package name, e.g. ``"gymnasium"``.
