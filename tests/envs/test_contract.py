@@ -88,7 +88,16 @@ def test_encode_ignores_an_untuned_noise_std(task: Task) -> None:
     assert float(x[0]) == pytest.approx(0.0, abs=1e-6)
 
 
-def test_reset_step_reward_are_finite_and_theta_is_traced(task: Task) -> None:
+# Stepping an MJX system compiles for 30-70 s on 2 cores; their own test files step them
+# against C MuJoCo in CI, so here they run with the slow tests (pytest -m slow).
+STEPPED = [
+    pytest.param(n, marks=pytest.mark.slow) if n in envs.MJX_SYSTEMS else n for n in envs.NAMES
+]
+
+
+@pytest.mark.parametrize("name", STEPPED)
+def test_reset_step_reward_are_finite_and_theta_is_traced(name: str) -> None:
+    task = envs.make(name)
     env = task.env
     reset = jax.jit(env.reset)  # as the systems' own tests jit it (a persistent-cache hit there)
 

@@ -151,6 +151,7 @@ def test_start_and_goal(env, start):
     )
 
 
+@pytest.mark.slow  # minutes of MJX or Ray start-up on 2 cores: pytest -m slow
 def test_mppi_with_the_true_damping_drives_gym_physics_to_the_goal():
     """MPPI plans with the MJX model; the system is the same model under C MuJoCo's mj_step.
 

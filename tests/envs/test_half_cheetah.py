@@ -161,6 +161,7 @@ def c_data(model, state):
     return data
 
 
+@pytest.mark.slow  # minutes of MJX or Ray start-up on 2 cores: pytest -m slow
 def test_mppi_with_the_true_mass_drives_gym_physics_forward(start):
     """MPPI plans with the MJX model; the system is gymnasium's physics in C MuJoCo."""
     task = make("half_cheetah")

@@ -35,6 +35,7 @@ def test_ray_executor_writes_the_rows_of_the_local_one(local_rows, tmp_path):
         assert results.cell_path(tmp_path, "pendulum", "random", seed).exists()
 
 
+@pytest.mark.slow  # minutes of MJX or Ray start-up on 2 cores: pytest -m slow
 def test_a_killed_worker_s_cell_is_retried(local_rows, tmp_path):
     config = SweepConfig(**TINY, out=str(tmp_path), executor="ray", address="local")
     marker = tmp_path / "killed-once"
