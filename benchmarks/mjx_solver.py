@@ -50,15 +50,17 @@ xla_flags.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
 from amppi import envs  # noqa: E402
+from amppi.envs import mjx_common  # noqa: E402
 from amppi.loop import EvalConfig, make_controller, make_run  # noqa: E402
 from amppi.optim import registry  # noqa: E402
 from benchmarks.common import machine  # noqa: E402
 from benchmarks.mjx_systems import mid_params  # noqa: E402
 
 FULL_EPISODE = 200
-PAPER_METHODS = 7
+SWEEP_METHODS = len(registry.NAMES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,19 +96,52 @@ class Row:
     physics_step_ms: float
     mppi_step_ms: float | None
     mppi_compile_s: float | None
+    mean_return: float = float("nan")
+    episode_std: float = float("nan")
+    return_mean_diff: float | None = None
+    return_max_diff: float | None = None
 
 
-def time_iterations(run: Callable, keys, iterations: int, repeats: int) -> tuple[float, float]:
-    """``(compile s, median s per iteration)`` of ``jit(vmap(run))`` over seed keys."""
+def solver_spec(text: str) -> str | mjx_common.SolverSettings:
+    """A preset name (``"default"``, ``"fast"``) or ``"ITERATIONS/LS"`` (e.g. ``"2/4"``)."""
+    if "/" not in text:
+        return text
+    iterations, _, ls_iterations = text.partition("/")
+    try:
+        return mjx_common.SolverSettings(
+            iterations=int(iterations), ls_iterations=int(ls_iterations)
+        )
+    except ValueError as error:
+        raise ValueError(f"solver {text!r}: expected a preset name or ITERATIONS/LS") from error
+
+
+def agreement(row: Row, g: np.ndarray, reference: np.ndarray) -> Row:
+    """``row`` with the closed-loop columns: its objective values against the reference's.
+
+    ``g`` and ``reference`` are the ``(S, M, n)`` mean episode returns of the same
+    candidates (random search asks the same points whatever the solver) under common
+    random numbers (the same reset, noise and theta draws), so their difference is the
+    solver's effect on MPPI's closed loop alone.
+    """
+    diff = np.abs(g - reference)
+    return dataclasses.replace(
+        row, return_mean_diff=float(diff.mean()), return_max_diff=float(diff.max())
+    )
+
+
+def time_iterations(
+    run: Callable, keys, iterations: int, repeats: int
+) -> tuple[float, float, object]:
+    """``(compile s, median s per iteration, last output)`` of ``jit(vmap(run))`` over keys."""
     start = time.perf_counter()
     compiled = jax.jit(jax.vmap(run)).lower(keys).compile()
     compile_s = time.perf_counter() - start
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        jax.block_until_ready(compiled(keys))
+        output = jax.block_until_ready(compiled(keys))
         times.append((time.perf_counter() - start) / iterations)
-    return compile_s, statistics.median(times)
+    return compile_s, statistics.median(times), output
 
 
 def time_mppi_step(task: envs.Task, repeats: int) -> tuple[float, float]:
@@ -134,9 +169,13 @@ def bench(
     iterations: int,
     repeats: int,
     mppi_step: bool,
-) -> Row:
-    """Build the sweep's program for one system, solver and size, and time it."""
-    task = envs.make(system, solver=solver)
+) -> tuple[Row, np.ndarray]:
+    """Build the sweep's program for one system, solver and size; time it.
+
+    Returns the row and the ``(S, M, n)`` objective values (mean episode returns) it
+    computed, for :func:`agreement`.
+    """
+    task = envs.make(system, solver=solver_spec(solver))
     config = EvalConfig(
         num_samples=sizes.num_samples,
         horizon=sizes.horizon,
@@ -146,16 +185,17 @@ def bench(
     optimisers = [registry.make("random", task.space.ndim, iterations)] * sizes.methods
     run = make_run(task, optimisers, range(sizes.methods), iterations, config)
     keys = jnp.stack([jax.random.key(s) for s in range(sizes.seeds)])
-    compile_s, iteration_s = time_iterations(run, keys, iterations, repeats)
+    compile_s, iteration_s, result = time_iterations(run, keys, iterations, repeats)
+    g = np.asarray(result.g)
     num_samples = sizes.num_samples or task.num_samples
     horizon = sizes.horizon or task.horizon
     substeps = importlib.import_module(f"amppi.envs.{system}").SUBSTEPS
     depth = sizes.episode_length * (horizon + 1) * substeps
     mppi = time_mppi_step(task, repeats) if mppi_step else (None, None)
-    return Row(
+    row = Row(
         system=system,
         solver=solver,
-        settings=envs.solver_settings(system, solver),
+        settings=envs.solver_settings(system, solver_spec(solver)),
         methods=sizes.methods,
         seeds=sizes.seeds,
         num_samples=num_samples,
@@ -170,24 +210,33 @@ def bench(
         physics_step_ms=1e3 * iteration_s / depth,
         mppi_step_ms=mppi[1],
         mppi_compile_s=mppi[0],
+        mean_return=float(g.mean()),
+        episode_std=float(np.asarray(result.g_std).mean()),
     )
+    return row, g
 
 
 def markdown(rows: Sequence[Row], device: str) -> str:
-    """The results table: one row per (system, solver, seeds), speed-up against ``default``."""
-    base = {(r.system, r.seeds): r.iteration_s for r in rows if r.solver == "default"}
+    """The results table: one row per (system, solver, seeds), against the first solver."""
+    base: dict[tuple[str, int], float] = {}
+    for r in rows:
+        base.setdefault((r.system, r.seeds), r.iteration_s)
     lines = [
         device,
         "",
         "Seconds per sweep iteration (M methods x S seeds x n_e episodes, one batched call); "
         f"*s per {FULL_EPISODE}-step it.* is measured where steps = {FULL_EPISODE}, else "
         f"projected as measured x {FULL_EPISODE} / steps. *ms / phys step* = iteration time "
-        "/ (steps x (T + 1) x substeps), the latency of one batched physics step.",
+        "/ (steps x (T + 1) x substeps), the latency of one batched physics step. "
+        "*closed loop*: the M x S candidates' mean return (random search asks the same points "
+        "under every solver; common random numbers), the mean episode std within a candidate, "
+        "and the mean / largest absolute difference of a candidate's mean return from the "
+        "first solver's.",
         "",
         "| system | solver | iterations / ls | M | S | K | T | n_e | steps | batch | compile s "
         f"| s per it. (measured) | s per {FULL_EPISODE}-step it. | ms / phys step | speed-up "
-        "| MPPI step ms |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| MPPI step ms | closed loop: mean return | episode std | mean / largest diff |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         speedup = base.get((r.system, r.seeds))
@@ -206,8 +255,13 @@ def markdown(rows: Sequence[Row], device: str) -> str:
             f"{r.iteration_s:.3f}",
             f"{r.iteration_200_s:.2f}",
             f"{r.physics_step_ms:.3f}",
-            "—" if speedup is None else f"{speedup / r.iteration_s:.2f}x",
+            f"{speedup / r.iteration_s:.2f}x",
             "n/a" if r.mppi_step_ms is None else f"{r.mppi_step_ms:.2f}",
+            f"{r.mean_return:.4g}",
+            f"{r.episode_std:.3g}",
+            "—"
+            if r.return_max_diff is None
+            else f"{r.return_mean_diff:.3g} / {r.return_max_diff:.3g}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -216,10 +270,15 @@ def markdown(rows: Sequence[Row], device: str) -> str:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--systems", default=",".join(envs.MJX_SYSTEMS))
-    parser.add_argument("--solvers", default="default,fast", help="preset names, compared")
+    parser.add_argument(
+        "--solvers",
+        default="default,fast",
+        help="preset names or ITERATIONS/LS (e.g. 2/4, Newton), compared; the first is the "
+        "reference of the speed-up and closed-loop columns",
+    )
     parser.add_argument("--seeds", default="3", help="comma-separated seed counts, e.g. 3,10")
     parser.add_argument(
-        "--methods", type=int, default=PAPER_METHODS, help="lock-step candidates per seed"
+        "--methods", type=int, default=SWEEP_METHODS, help="lock-step candidates per seed"
     )
     parser.add_argument("--num-episodes", type=int, default=10)
     parser.add_argument("--episode-length", type=int, default=FULL_EPISODE)
@@ -255,25 +314,34 @@ def main(argv: Sequence[str] | None = None) -> list[Row]:
                 sizes = Sizes(1, 1, 1, 2, num_samples=2, horizon=2)
             else:
                 sizes = Sizes(args.methods, seeds, args.num_episodes, args.episode_length)
+            reference = None
             for solver in args.solvers.split(","):
-                row = bench(system, solver, sizes, args.iterations, args.repeats, args.mppi_step)
+                row, g = bench(system, solver, sizes, args.iterations, args.repeats, args.mppi_step)
+                reference = g if reference is None else reference
+                row = agreement(row, g, reference)
                 print(
                     f"{system} {solver} S={row.seeds}: compile {row.compile_s:.1f} s, "
                     f"{row.iteration_s:.3f} s per iteration ({row.episode_length} steps), "
-                    f"{row.physics_step_ms:.3f} ms per physics step",
+                    f"{row.physics_step_ms:.3f} ms per physics step, mean return "
+                    f"{row.mean_return:.4f} (largest difference from {args.solvers.split(',')[0]}: "
+                    f"{row.return_max_diff:.3g})",
                     flush=True,
                 )
                 rows.append(row)
+                write(pathlib.Path(args.out), rows, device, args)
             if args.quick:
                 break
-    table = markdown(rows, device)
-    print(table)
-    out = pathlib.Path(args.out)
+    print(markdown(rows, device))
+    return rows
+
+
+def write(out: pathlib.Path, rows: Sequence[Row], device: str, args: argparse.Namespace) -> None:
+    """``OUT.md`` and ``OUT.json`` of the rows so far (rewritten after every row, so a run
+    stopped by a wall-clock limit keeps what it measured)."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".md").write_text(table)
+    out.with_suffix(".md").write_text(markdown(rows, device))
     payload = {"device": device, "args": vars(args), "rows": [dataclasses.asdict(r) for r in rows]}
     out.with_suffix(".json").write_text(json.dumps(payload, indent=2) + "\n")
-    return rows
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +33,7 @@ from amppi.optim.base import (
     Optimiser,
     check_sizes,
     empty_observations,
+    forwards_options,
     record,
     uniform,
     valid_mask,
@@ -59,7 +60,9 @@ __all__ = [
     "REFITS",
     "GPState",
     "make_gp_hetero",
+    "make_gp_hetero_map",
     "make_gp_homo",
+    "make_gp_homo_map",
     "model_keys",
 ]
 
@@ -426,3 +429,69 @@ def make_gp_hetero(
         acq_restarts=acq_restarts,
         acq_steps=acq_steps,
     )
+
+
+_MAP_DOC = """with MAP hyper-parameters and Optuna's acquisition search (ours, beside the paper's).
+
+    What it changes in :func:`{base}`, whose other defaults it keeps:
+
+    - ``hyper_prior = "informative"``: the hyper-parameters maximise the marginal
+      likelihood times :func:`~amppi.optim.gp_model.log_prior`'s weak priors (MAP, as
+      Optuna's ``GPSampler`` fits) instead of the likelihood alone (the paper's ML-II);
+    - ``acq_sampler = "sobol"``, ``acq_samples = 2048``, ``acq_starts = "roulette"``: the
+      UCB's L-BFGS starts are drawn from 2048 shifted Sobol points by a roulette on
+      ``exp(acq - max)``, as Optuna's GP sampler chooses its starts.
+
+    The model and the acquisition (SE kernel, UCB with ``delta = 3``) stay the paper's.
+
+    Where the defaults were chosen: on the synthetic benchmarks only (10 seeds, 50
+    evaluations; ``benchmarks/results/gp_search.md``), never on the sweep's Figure 3.
+    """
+
+
+@forwards_options(make_gp_homo)
+def make_gp_homo_map(
+    dim: int,
+    budget: int,
+    *,
+    hyper_prior: str = "informative",
+    acq_sampler: str = "sobol",
+    acq_samples: int = 2048,
+    acq_starts: str = "roulette",
+    **options: Any,
+) -> Optimiser:
+    return make_gp_homo(
+        dim,
+        budget,
+        hyper_prior=hyper_prior,
+        acq_sampler=acq_sampler,
+        acq_samples=acq_samples,
+        acq_starts=acq_starts,
+        **options,
+    )
+
+
+@forwards_options(make_gp_hetero)
+def make_gp_hetero_map(
+    dim: int,
+    budget: int,
+    *,
+    hyper_prior: str = "informative",
+    acq_sampler: str = "sobol",
+    acq_samples: int = 2048,
+    acq_starts: str = "roulette",
+    **options: Any,
+) -> Optimiser:
+    return make_gp_hetero(
+        dim,
+        budget,
+        hyper_prior=hyper_prior,
+        acq_sampler=acq_sampler,
+        acq_samples=acq_samples,
+        acq_starts=acq_starts,
+        **options,
+    )
+
+
+make_gp_homo_map.__doc__ = "GP-BO_homo " + _MAP_DOC.format(base="make_gp_homo")
+make_gp_hetero_map.__doc__ = "GP-BO_hetero " + _MAP_DOC.format(base="make_gp_hetero")

@@ -28,6 +28,8 @@ _FACTORIES: dict[str, str] = {
     "cmaes": "amppi.optim.cmaes:make_cmaes",
     "bore-mlp-local": "amppi.optim.bore:make_bore_mlp_local",
     "bore-rf-cap": "amppi.optim.bore:make_bore_rf_cap",
+    "gp-homo-map": "amppi.optim.gp:make_gp_homo_map",
+    "gp-hetero-map": "amppi.optim.gp:make_gp_hetero_map",
 }
 
 NAMES: tuple[str, ...] = tuple(_FACTORIES)

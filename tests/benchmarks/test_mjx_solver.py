@@ -5,8 +5,10 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
+from amppi.envs import mjx_common
 from benchmarks import mjx_solver
 
 
@@ -38,6 +40,28 @@ def test_table_states_the_speed_up_against_the_default_solver():
     lines = mjx_solver.markdown([default, fast], "device: test").splitlines()
     assert lines[-2].split("|")[15].strip() == "1.00x"
     assert lines[-1].split("|")[15].strip() == "5.00x"
+
+
+def test_a_solver_is_a_preset_name_or_iterations_over_line_search_steps():
+    assert mjx_solver.solver_spec("fast") == "fast"
+    assert mjx_solver.solver_spec("2/4") == mjx_common.SolverSettings(iterations=2, ls_iterations=4)
+    with pytest.raises(ValueError, match="ITERATIONS/LS"):
+        mjx_solver.solver_spec("2/x")
+
+
+def test_closed_loop_columns_compare_each_candidate_with_the_reference_solver():
+    settings = {"solver": "newton", "iterations": 4, "ls_iterations": 6}
+    row = mjx_solver.Row(
+        "fetch_reach", "4/6", settings, 2, 1, 3, 12, 10, 50, 20, 80,
+        30.0, 2.0, 8.0, 1.0, None, None,
+    )  # fmt: skip
+    reference = np.array([[[1.0, 2.0], [3.0, 4.0]]])
+    g = reference + np.array([[[0.0, 0.5], [-0.25, 0.0]]])
+    compared = mjx_solver.agreement(row, g, reference)
+    assert compared.return_mean_diff == pytest.approx(0.1875)
+    assert compared.return_max_diff == pytest.approx(0.5)
+    cells = mjx_solver.markdown([compared], "device: test").splitlines()[-1].split("|")
+    assert cells[-2].strip() == "0.188 / 0.5"
 
 
 def test_bad_arguments_are_one_line_errors(capsys):

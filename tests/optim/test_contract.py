@@ -20,13 +20,17 @@ NAN, INF = float("nan"), float("inf")
 # Values told instead of the objective's at some steps (NaN in KEEP: tell the objective).
 FAILURES = jnp.array([NAN, INF, -INF, NAN, NAN, NAN, INF, NAN])
 KEEP = jnp.array([True, False, False, True, False, True, False, True])
+# The -map GP variants are their base factories with other option values (checked in
+# test_gp.py, whose asks cover those options' code paths); compiling their asks here
+# again would cost CI about a minute for no new path.
+CONTRACT_NAMES = tuple(name for name in NAMES if not name.endswith("-map"))
 
 
 def quadratic(x: jax.Array) -> jax.Array:
     return -jnp.sum((x - 0.3) ** 2)
 
 
-@pytest.fixture(scope="module", params=NAMES)
+@pytest.fixture(scope="module", params=CONTRACT_NAMES)
 def compiled(request: pytest.FixtureRequest):
     """(name, optimiser, jitted ask, jitted tell), built once per registry name."""
     name = request.param
@@ -105,7 +109,7 @@ def test_registry_names() -> None:
     # The paper's methods first, in their old order (a method's index picks its random
     # stream in a sweep); our variants appended.
     paper = ("random", "bore-mlp", "bore-rf", "gp-homo", "gp-hetero", "tpe", "cmaes")
-    assert NAMES == (*paper, "bore-mlp-local", "bore-rf-cap")
+    assert NAMES == (*paper, "bore-mlp-local", "bore-rf-cap", "gp-homo-map", "gp-hetero-map")
 
 
 def test_a_told_initial_design_is_used_before_any_ask(compiled) -> None:

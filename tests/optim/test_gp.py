@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from amppi.optim import gp, gp_model
+from amppi.optim import gp, gp_model, registry
 from tests.optim.conftest import observations
 
 # Small search settings: the tests check behaviour, not the paper's budgets.
@@ -222,6 +222,29 @@ def test_every_option_is_a_named_keyword():
         assert all(p.kind is not inspect.Parameter.VAR_KEYWORD for p in parameters)
         with pytest.raises(TypeError, match="fit_restart"):
             factory(2, 10, fit_restart=3)
+
+
+@pytest.mark.parametrize(
+    ("variant", "base"),
+    [("make_gp_homo_map", "make_gp_homo"), ("make_gp_hetero_map", "make_gp_hetero")],
+)
+def test_map_variants_are_their_base_with_priors_and_optunas_start_search(
+    monkeypatch, variant, base
+):
+    calls = []
+    monkeypatch.setattr(gp, base, lambda dim, budget, **options: calls.append(options))
+    getattr(gp, variant)(2, 10, delta=2.0)
+    assert calls == [
+        {
+            "hyper_prior": "informative",
+            "acq_sampler": "sobol",
+            "acq_samples": 2048,
+            "acq_starts": "roulette",
+            "delta": 2.0,
+        }
+    ]
+    name = variant.removeprefix("make_").replace("_", "-")  # e.g. gp-homo-map
+    assert {"hyper_prior", "fit_restarts"} <= set(registry.option_names(name))
 
 
 @pytest.mark.parametrize(
