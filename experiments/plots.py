@@ -21,7 +21,14 @@ import numpy as np  # noqa: E402
 from experiments import stats  # noqa: E402
 from experiments.stats import averaged_cumulative_reward  # noqa: E402
 
-__all__ = ["averaged_cumulative_reward", "caption", "figure3", "table2"]
+__all__ = [
+    "averaged_cumulative_reward",
+    "base_method",
+    "caption",
+    "figure3",
+    "line_styles",
+    "table2",
+]
 
 LEVEL = stats.DEFAULT_LEVEL
 
@@ -29,9 +36,10 @@ LEVEL = stats.DEFAULT_LEVEL
 def caption(level: float = LEVEL, resamples: int = stats.DEFAULT_RESAMPLES) -> str:
     """Figure 3's caption: what the lines and the bands are."""
     return (
-        r"Lines: the mean over seeds of the averaged cumulative reward $(1/t')\sum_{i \leq t'} g_i$"
-        f" (failed g left out). Bands: percentile-bootstrap {100 * level:g} % intervals of that "
-        f"mean ({resamples} resamples of the seeds); with few seeds they under-cover."
+        "Lines: the mean over seeds of the averaged cumulative reward (1/t') \u03a3 g_i over "
+        "i \u2264 t' (failed g left out); dashed: a variant, in its base method's colour. "
+        f"Bands: percentile-bootstrap {100 * level:g} % intervals of that mean ({resamples} "
+        "resamples of the seeds); with few seeds they under-cover."
     )
 
 
@@ -47,6 +55,26 @@ def _curves(rows: Iterable[dict]) -> dict[str, dict[str, stats.Cell]]:
     return dict(out)
 
 
+def base_method(method: str, methods: Iterable[str]) -> str:
+    """The method ``method`` varies: the longest other name that is ``method``'s prefix
+    followed by ``-`` (``bore-mlp-local`` -> ``bore-mlp``), else ``method`` itself."""
+    bases = [m for m in methods if m != method and method.startswith(m + "-")]
+    return max(bases, key=len, default=method)
+
+
+def line_styles(methods: Iterable[str]) -> dict[str, dict[str, object]]:
+    """Matplotlib ``color`` and ``linestyle`` per method: one colour per base method
+    (``tab10``, then ``tab20``'s lighter ones), solid for it, dashed for its variants."""
+    methods = sorted(methods)
+    base = {m: base_method(m, methods) for m in methods}
+    bases = sorted(set(base.values()))
+    palette = [*plt.get_cmap("tab10").colors, *plt.get_cmap("tab20").colors[1::2]]
+    colour = {b: palette[i % len(palette)] for i, b in enumerate(bases)}
+    return {
+        m: {"color": colour[base[m]], "linestyle": "-" if base[m] == m else "--"} for m in methods
+    }
+
+
 def figure3(rows: list[dict], path: Path) -> None:
     """One panel per system: each method's mean curve over seeds and its bootstrap 95 % band.
 
@@ -55,21 +83,25 @@ def figure3(rows: list[dict], path: Path) -> None:
     """
     curves = _curves(rows)
     systems = sorted(curves)
-    fig, axes = plt.subplots(1, len(systems), figsize=(4.2 * len(systems), 3.9), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(systems), figsize=(4.2 * len(systems) + 2.8, 4.4), squeeze=False
+    )
     for ax, system in zip(axes[0], systems, strict=True):
+        styles = line_styles(curves[system])
         for method in sorted(curves[system]):
             cell = curves[system][method]
             mean, low, high = stats.mean_curve_interval(cell, level=LEVEL)
             t = np.arange(1, mean.shape[0] + 1)
-            (line,) = ax.plot(t, mean, label=f"{method} ({cell.seeds.size} seeds)")
-            ax.fill_between(t, low, high, color=line.get_color(), alpha=0.15)
+            label = f"{method} ({cell.seeds.size} seeds)"
+            ax.plot(t, mean, label=label, **styles[method])
+            ax.fill_between(t, low, high, color=styles[method]["color"], alpha=0.12)
         ax.set_title(system)
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("averaged cumulative reward")
-    axes[0][-1].legend(fontsize=8)
+    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.text(0.01, 0.01, caption(), fontsize=7, wrap=True, va="bottom")
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -87,20 +87,23 @@ _XML = ("gymnasium_robotics", "envs/assets/fetch/reach.xml")
 
 SOLVERS = {
     "default": mjx_common.DEFAULT_SOLVER,
-    "fast": mjx_common.SolverSettings(iterations=4, ls_iterations=6),
+    "fast": mjx_common.SolverSettings(iterations=2, ls_iterations=4),
 }
 """The solver presets: ``"default"`` is the XML's Newton solver (100 iterations, 50 line-search
 steps); ``"fast"`` (:data:`SOLVER`) is the cheapest setting measured to match it.
 
-Chosen by measurement (issue 15). Cost, one H200, one batched ``mjx.step`` at the sweep's
-batch 840: default 2.34 ms, 4 / 6 1.03 ms, 1 / 4 0.56 ms. C MuJoCo (float64, random mocap
-actions from the fixed start, median of the largest grip-site difference from the default
-after 1 / 5 / 15 / 35 control steps): 1 % more damping 1.7e-6 / 4.0e-6 / 8.5e-6 / 2.0e-5 m;
-4 / 6 and 2 / 4 exactly 0; 1 / 4 1.1e-6 / 1.2e-3 / 2.0e-3 / 3.8e-3 m and 1 / 2 up to 6.3e-4
-m (a model error over one horizon 100x that of 1 % damping). MJX closed loop: an earlier
-session's 10-step episodes at 4 / 6 returned the default's values to the last digit (CPU,
-20.5 s against 24.7 s). 2 / 4 matches in C but its MJX closed loop was not measured, so
-the preset stays at the measured 4 / 6.
+Chosen by measurement (issue 15). Cost, the sweep's program (9 methods x 10 seeds x 10
+episodes, K = 3, T = 12, batch 3600), one H100, 2026-12-16 (``benchmarks/mjx_solver.py``,
+``benchmarks/RESULTS.md``): default 184 s per 200-step iteration (3.54 ms per batched
+physics step), 4 / 6 72 s (2.54x), 2 / 4 58 s (3.18x). Closed loop on that run (the same
+90 candidates per solver, common random numbers, 30-step episodes): the candidates' mean
+returns differ from the default's by 0.0015 on average and 0.019 at most under 2 / 4
+(0.0017 / 0.024 under 4 / 6), against an episode std of 0.64. C MuJoCo (float64, random
+mocap actions from the fixed start, median of the largest grip-site difference from the
+default after 1 / 5 / 15 / 35 control steps): 1 % more damping 1.7e-6 / 4.0e-6 / 8.5e-6 /
+2.0e-5 m; 4 / 6 and 2 / 4 exactly 0; 1 / 4 1.1e-6 / 1.2e-3 / 2.0e-3 / 3.8e-3 m and 1 / 2 up
+to 6.3e-4 m (a model error over one horizon 100x that of 1 % damping), so 2 / 4 is the
+cheapest setting that matches.
 """
 SOLVER = "fast"
 

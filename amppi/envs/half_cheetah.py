@@ -79,7 +79,10 @@ six returns to 1e-4; 3 / 4 and 3 / 6 mean 2.697, one episode off by 0.11; 2 / 4 
 T, 2 keys x 10 episodes): 11.777 default against 11.732 at 4 / 6 (episode std 4.95).
 So 4 / 4: four iterations are needed (three are not identical in MJX, whatever the line
 search), and a 4-step line search matches where MJX always pays every line-search step.
-Its GPU cost was not measured (expected below 4 / 6's; ``benchmarks/mjx_solver.py``).
+Its GPU cost (the sweep's program, 11 methods x 10 seeds x 10 episodes, batch 12100, one
+H200, 2026-12-16, ``benchmarks/mjx_solver.py``): 40 s per 200-step iteration (2.50 ms per
+batched physics step) against the default's 145 s (9.09 ms), 3.63x; the same candidates'
+mean return 14.948 against 14.935 (episode std 7.1, 30-step episodes).
 """
 SOLVER = "fast"
 

@@ -126,8 +126,9 @@ def test_chosen_solver_tracks_the_default_over_a_horizon_closer_than_a_1pct_thet
     scaled by 1.01 (smaller than most of Table 1's psi std range). Measured here (median
     over trials of the largest coordinate difference after the 15 steps): cheetah, 1 %
     mass 0.10, iterations 4 / ls 4 exactly 0, 2 / 4 0.080 (fails); Fetch, 1 % damping
-    8.9e-6 m, 4 / 6 exactly 0, 1 / 4 1.6e-3 m (fails). C's line search stops early
-    while MJX's always runs ``ls_iterations`` steps, so this screens iterations, not ls.
+    8.9e-6 m, 4 / 6 and 2 / 4 (``fast``) exactly 0, 1 / 4 1.6e-3 m (fails). C's line
+    search stops early while MJX's always runs ``ls_iterations`` steps, so this screens
+    iterations, not ls.
     """
     default = trajectories("default")
     nudged = trajectories("default", theta_nudge)
@@ -175,8 +176,9 @@ def test_fetch_closed_loop_returns_match_the_default_solver():
 
     Tolerance as for the cheetah (mean within 0.1, every episode within 0.25 of the
     default's episode std). Not yet run to completion here (the shared CPU was too
-    loaded); an earlier session measured 10-step episodes at 4 / 6 equal to the default
-    solver's to the last printed digit. Slow for the same compile cost as the cheetah's.
+    loaded); on an H100 the sweep's program at 30-step episodes gave 90 candidates' mean
+    returns within 0.019 of the default's under ``fast`` (2 / 4; episode std 0.64,
+    ``fetch_reach.SOLVERS``). Slow for the same compile cost as the cheetah's.
     """
     config = EvalConfig(num_samples=32, horizon=4, num_episodes=4, episode_length=6)
     params = MPPIParams(jnp.asarray(0.02), jnp.asarray(0.3))

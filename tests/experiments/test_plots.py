@@ -75,6 +75,18 @@ def test_figure3_and_table2_come_from_the_stats_curves():
     assert "bootstrap 95 % intervals" in plots.caption()
 
 
+def test_a_variant_is_dashed_in_its_base_methods_colour():
+    methods = ["bore-mlp", "bore-mlp-local", "bore-rf", "bore-rf-cap", "gp-homo", "gp-homo-map"]
+    assert plots.base_method("bore-mlp-local", methods) == "bore-mlp"
+    assert plots.base_method("gp-homo", methods) == "gp-homo"
+    assert plots.base_method("tpe-x", ["tpe", "tp"]) == "tpe"
+    styles = plots.line_styles(methods + [f"m{i}" for i in range(12)])
+    assert styles["bore-mlp-local"] == {**styles["bore-mlp"], "linestyle": "--"}
+    assert styles["bore-mlp"]["linestyle"] == "-"
+    bases = [m for m in styles if styles[m]["linestyle"] == "-"]
+    assert len({styles[m]["color"] for m in bases}) == len(bases) == 15
+
+
 def test_figure3_writes_a_png_with_one_panel_per_system(tmp_path):
     path = tmp_path / "sub" / "figure3.png"
     plots.figure3(make_rows() + make_rows(system="fetch_reach"), path)
