@@ -26,9 +26,15 @@ def local_rows(tmp_path_factory):
     return run_sweep(SweepConfig(**TINY, out=str(tmp_path_factory.mktemp("local"))))
 
 
+def test_ray_plans_one_group_per_cell(tmp_path):
+    config = SweepConfig(**TINY, out=str(tmp_path), executor="ray", address="local")
+    assert len(plan_groups(config, tmp_path, executors.GROUPING["ray"])) == 2
+    assert len(plan_groups(config, tmp_path, executors.GROUPING["local"])) == 1
+
+
+@pytest.mark.slow  # a local Ray cluster starts for about 70 s on CI's 2 cores (78 s measured)
 def test_ray_executor_writes_the_rows_of_the_local_one(local_rows, tmp_path):
     config = SweepConfig(**TINY, out=str(tmp_path), executor="ray", address="local")
-    assert len(plan_groups(config, tmp_path, executors.GROUPING["ray"])) == 2  # one per cell
     assert without_time(run_sweep(config)) == without_time(local_rows)
     assert not ray.is_initialized()  # the instance it started is shut down
     for seed in (0, 1):
