@@ -133,29 +133,29 @@ def make_evaluate(
 
 
 class RunResult(NamedTuple):
-    """The history of one adaptive run (Algorithm 3), for ``M`` optimisers in lock-step.
+    """The history of one adaptive run (Algorithm 3) of ``methods`` optimisers in lock-step.
 
     Attributes:
-        x: ``(M, n, d)`` the candidates asked, in the unit cube.
-        g: ``(M, n)`` their objective values (non-finite: failed).
-        g_std: ``(M, n)`` the std of the episode returns behind each g.
-        nonfinite_rollouts: ``(M, n)`` rollouts with a non-finite cost per evaluation.
-        kept_plan_steps: ``(M, n)`` control steps where MPPI kept its plan.
+        x: ``(methods, n, d)`` the candidates asked, in the unit cube.
+        g: ``(methods, n)`` their objective values (non-finite: failed).
+        g_std: ``(methods, n)`` the std of the episode returns behind each g.
+        nonfinite_rollouts: ``(methods, n)`` rollouts with a non-finite cost per evaluation.
+        kept_plan_steps: ``(methods, n)`` control steps where MPPI kept its plan.
     """
 
-    x: Float[Array, "M n d"]
-    g: Float[Array, "M n"]
-    g_std: Float[Array, "M n"]
-    nonfinite_rollouts: Int[Array, "M n"]
-    kept_plan_steps: Int[Array, "M n"]
+    x: Float[Array, "methods n d"]
+    g: Float[Array, "methods n"]
+    g_std: Float[Array, "methods n"]
+    nonfinite_rollouts: Int[Array, "methods n"]
+    kept_plan_steps: Int[Array, "methods n"]
 
 
 class RunCarry(NamedTuple):
     """Everything a run needs to go on from iteration ``iteration`` (a pytree of arrays).
 
     Attributes:
-        states: the ``M`` optimisers' states, in the order of ``optimisers``.
-        ask_keys: ``(M,)`` typed keys; optimiser ``m`` asks with ``fold_in(ask_keys[m], t)``.
+        states: the optimisers' states, in the order of ``optimisers``.
+        ask_keys: ``(methods,)`` typed keys; optimiser ``m`` asks with ``fold_in(ask_keys[m], t)``.
         eval_key: ``()`` typed key; iteration ``t`` evaluates with ``fold_in(eval_key, t)``.
         iteration: ``()`` int32, the iterations done (the next one's index).
     """
@@ -172,9 +172,9 @@ class ChunkedRun(NamedTuple):
     Attributes:
         init: ``init(key) -> (carry, history)``: the optimisers' initial states and,
             where there is an initial design, its ``design_size`` evaluations told to
-            every optimiser; ``history`` holds those iterations, ``(M, design_size, ...)``.
+            every optimiser; ``history`` holds those iterations, ``(methods, design_size, ...)``.
         advance: ``advance(carry, n) -> (carry, history)``: the next ``n`` (static)
-            lock-step iterations as one ``lax.scan``; ``history`` is ``(M, n, ...)``.
+            lock-step iterations as one ``lax.scan``; ``history`` is ``(methods, n, ...)``.
         design_size: the iterations ``init`` covers (the same rows for every method).
         iterations: the run's total, ``design_size`` + the iterations left to ``advance``.
     """
@@ -322,7 +322,7 @@ def make_chunked_run(
             return carry._replace(states=states, iteration=t + 1), evaluated
 
         carry, history = jax.lax.scan(iteration, carry, None, length=n)
-        return carry, jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # (n, M) -> (M, n)
+        return carry, jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # -> (methods, n)
 
     return ChunkedRun(init, advance, told_count, iterations)
 
@@ -339,7 +339,7 @@ def make_run(
 ) -> Callable[[Array], RunResult]:
     """Build ``run(key) -> RunResult``: the outer loop of Algorithm 3 as one ``lax.scan``.
 
-    Each iteration, every optimiser asks for a candidate, the ``M`` candidates are
+    Each iteration, every optimiser asks for a candidate, the ``methods`` candidates are
     decoded to (phi, psi) and evaluated in one batched (vmapped) call, and each
     optimiser is told its value. Each optimiser's stream is ``fold_in(key,
     method_ids[m])`` and the evaluation key of iteration ``t`` is shared by all
@@ -350,8 +350,8 @@ def make_run(
 
     Args:
         task: the system and its Table 1 settings.
-        optimisers: ``M`` optimisers over ``[0, 1]^d``, ``d = task.space.ndim``.
-        method_ids: ``M`` stable integers naming each optimiser's random stream.
+        optimisers: the ``methods`` optimisers over ``[0, 1]^d``, ``d = task.space.ndim``.
+        method_ids: ``methods`` stable integers naming each optimiser's random stream.
         iterations: n, the number of evaluations per optimiser.
         config: evaluation sizes (defaults: the task's).
         on_iteration: optional host callback given the iteration index after each

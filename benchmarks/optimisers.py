@@ -28,7 +28,7 @@ import math
 import statistics
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -237,7 +237,7 @@ def regret_table(rows: list[Row], problems: list[str]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--budget", type=int, default=50)
@@ -261,16 +261,11 @@ def main() -> None:
         "--max-ask-s", type=float, default=60.0, help="stop growing n once an ask is slower"
     )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/optimisers.md"))
-    args = parser.parse_args()
+    return parser.parse_args(argv)
 
-    out: list[str] = ["# Optimiser benchmark", "", machine(), ""]
-    print(out[2], flush=True)
-    out += [
-        f"Simple regret of the noise-free function at the best observed point after "
-        f"{args.budget} evaluations, mean ± standard error over {args.seeds} seeds; time per "
-        "run in seconds (first run includes compilation, warm is the mean of the others).",
-        "",
-    ]
+
+def run_regrets(args: argparse.Namespace) -> tuple[list[Row], list[str]]:
+    """Every available (problem, method)'s row, printed as it finishes; and the skipped."""
     rows: list[Row] = []
     skipped = [m for m in args.methods if not available(m)]
     for problem in args.problems:
@@ -286,14 +281,11 @@ def main() -> None:
                 f"  first {row.first_s:.2f}s warm {row.warm_s:.2f}s",
                 flush=True,
             )
-    out += [regret_table(rows, args.problems), ""]
-    per_seed = args.out.with_suffix(".json")
-    per_seed.parent.mkdir(parents=True, exist_ok=True)
-    per_seed.write_text(json.dumps([dataclasses.asdict(row) for row in rows], indent=1) + "\n")
-    out += [f"Per-seed regrets and times: `{per_seed}`.", ""]
-    if skipped:
-        out += [f"Skipped (not installed or not written yet): {', '.join(skipped)}.", ""]
+    return rows, skipped
 
+
+def run_scaling(args: argparse.Namespace) -> dict[str, list[tuple[int, float, float]]]:
+    """method -> ``(n, compile s, ask s)`` for growing n, until an ask exceeds the limit."""
     scaling = {m: [] for m in args.scaling_methods if available(m)} if args.sizes else {}
     for method, points in scaling.items():
         for n in args.sizes:
@@ -304,21 +296,46 @@ def main() -> None:
             )
             if warm_s > args.max_ask_s:
                 break
-    if scaling:
-        out += [
-            "Time of one `ask` (6-D, median of 3 after compilation, 1 when over 5 s) against "
-            "observations told:",
-            "",
-            "| method | n | ask s | compile s |",
-            "|---|---|---|---|",
-        ]
-        out += [
-            f"| {m} | {n} | {w:.4f} | {c:.2f} |" for m, pts in scaling.items() for n, c, w in pts
-        ]
-        plot = args.out.with_name("ask_scaling.png")
-        _plot(scaling, plot)
-        out += ["", f"Plot: `{plot}`.", ""]
+    return scaling
 
+
+def scaling_section(scaling: dict[str, list[tuple[int, float, float]]], plot: Path) -> list[str]:
+    """The ask-time table's markdown lines; draws the plot at ``plot``."""
+    _plot(scaling, plot)
+    return [
+        "Time of one `ask` (6-D, median of 3 after compilation, 1 when over 5 s) against "
+        "observations told:",
+        "",
+        "| method | n | ask s | compile s |",
+        "|---|---|---|---|",
+        *(f"| {m} | {n} | {w:.4f} | {c:.2f} |" for m, pts in scaling.items() for n, c, w in pts),
+        "",
+        f"Plot: `{plot}`.",
+        "",
+    ]
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    out: list[str] = ["# Optimiser benchmark", "", machine(), ""]
+    print(out[2], flush=True)
+    out += [
+        f"Simple regret of the noise-free function at the best observed point after "
+        f"{args.budget} evaluations, mean ± standard error over {args.seeds} seeds; time per "
+        "run in seconds (first run includes compilation, warm is the mean of the others).",
+        "",
+    ]
+    rows, skipped = run_regrets(args)
+    out += [regret_table(rows, args.problems), ""]
+    per_seed = args.out.with_suffix(".json")
+    per_seed.parent.mkdir(parents=True, exist_ok=True)
+    per_seed.write_text(json.dumps([dataclasses.asdict(row) for row in rows], indent=1) + "\n")
+    out += [f"Per-seed regrets and times: `{per_seed}`.", ""]
+    if skipped:
+        out += [f"Skipped (not installed or not written yet): {', '.join(skipped)}.", ""]
+    scaling = run_scaling(args)
+    if scaling:
+        out += scaling_section(scaling, args.out.with_name("ask_scaling.png"))
     text = "\n".join(out)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,7 @@ to go on from where it stopped, and the history so far:
   unpadded. Typed PRNG keys are stored as their ``jax.random.key_data`` (uint32) and
   rebuilt with ``jax.random.wrap_key_data`` and the recorded implementation.
 - ``history.<field>``: the :class:`~amppi.loop.RunResult` of iterations ``0..k-1``,
-  ``(seeds, M, k, ...)``; ``elapsed``: ``(k,)`` run seconds at which each finished.
+  ``(seeds, methods, k, ...)``; ``elapsed``: ``(k,)`` run seconds at which each finished.
 - ``manifest``: JSON (as bytes) with the settings that shaped the run, the code
   fingerprint, ``iteration`` (= k), the leaves' paths, dtypes and shapes.
 
@@ -58,7 +58,7 @@ def save(
     Args:
         path: the ``.npz`` file.
         carry: the vmapped run carry, every leaf with the seeds leading.
-        history: the :class:`~amppi.loop.RunResult` so far, ``(seeds, M, k, ...)``.
+        history: the :class:`~amppi.loop.RunResult` so far, ``(seeds, methods, k, ...)``.
         elapsed: ``(k,)`` seconds at which each iteration finished.
         manifest: JSON-serialisable settings; ``leaves`` and ``format`` are added.
     """

@@ -244,6 +244,26 @@ def _write_cells(
                 )
 
 
+def _start(chunks, mesh, keys, count: int, progress: _Progress, save: Callable) -> tuple:
+    """A fresh group: compile ``init``, evaluate the shared initial design, checkpoint it.
+
+    ``keys`` are the sharded (possibly padded) seed keys, of which ``count`` are real.
+
+    Returns:
+        ``(carry, host history, elapsed seconds per iteration, compile seconds)``.
+    """
+    start = time.perf_counter()
+    init = jax.jit(sharding.sharded_vmap(chunks.init, mesh)).lower(keys).compile()
+    compile_s = time.perf_counter() - start
+    progress.restart(0.0)
+    carry, design = init(keys)
+    history = _host(design, count)
+    progress.finished[: chunks.design_size] = progress.now()
+    elapsed = progress.finished[: chunks.design_size].copy()
+    save(carry, history, elapsed)
+    return carry, history, elapsed, compile_s
+
+
 def run_group(
     config: SweepConfig,
     group: Group,
@@ -297,24 +317,17 @@ def run_group(
             path, _host(carry, len(seeds)), history, elapsed, record | {"iteration": done}
         )
 
-    start = time.perf_counter()
     if manifest is None:
-        init = jax.jit(sharding.sharded_vmap(chunks.init, mesh)).lower(keys).compile()
-        compile_s, resumed_at = time.perf_counter() - start, 0.0
-        progress.restart(0.0)
-        carry, design = init(keys)
-        history = _host(design, len(seeds))
-        progress.finished[: chunks.design_size] = progress.now()
-        elapsed = progress.finished[: chunks.design_size].copy()
-        save(carry, history, elapsed)
-        pause = time.perf_counter()
+        carry, history, elapsed, compile_s = _start(chunks, mesh, keys, len(seeds), progress, save)
+        resumed_at = 0.0
         budget.ran_a_chunk |= chunks.design_size > 0
     else:
         template, _ = jax.eval_shape(jax.vmap(chunks.init), seed_keys)
         host_carry, history, elapsed, _ = checkpoint.load(path, template)
         carry = sharding.shard_batch(host_carry, mesh)
-        compile_s, pause = 0.0, time.perf_counter()
+        compile_s = 0.0
         resumed_at = float(elapsed[-1]) if len(elapsed) else 0.0
+    pause = time.perf_counter()
     done = history.g.shape[2]
     sizes = _chunk_sizes(config.iterations - done, config.chunk_iterations)
     compiled = {

@@ -66,7 +66,7 @@ class Task:
         theta_mean_ranges, theta_std_ranges: ``P`` ranges of the Gamma mean and
             std of each uncertain parameter (psi).
         horizon: T, MPPI planning horizon.
-        num_samples: M (K in the code), MPPI rollouts per control step.
+        num_samples: K, MPPI rollouts per control step (Table 1's column M).
         num_episodes: n_e, episodes averaged per evaluation of g.
         episode_length: n_s, control steps per episode.
         noise_std: sigma_eps when it is not tuned.

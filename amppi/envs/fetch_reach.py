@@ -198,7 +198,7 @@ def make_env(
 
 
 def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:
-    """FetchReach with Table 1's settings: T = 12, M = 3, n_e = 10 (section 5.4), 200 steps.
+    """FetchReach with Table 1's settings: T = 12, K = 3, n_e = 10 (section 5.4), 200 steps.
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.

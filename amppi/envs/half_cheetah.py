@@ -145,7 +145,7 @@ def make_env(
 
 
 def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:
-    """Half-Cheetah with Table 1's settings: T = 15, M = 10, n_e = 10 (section 5.4), 200 steps.
+    """Half-Cheetah with Table 1's settings: T = 15, K = 10, n_e = 10 (section 5.4), 200 steps.
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.

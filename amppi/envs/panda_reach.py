@@ -451,6 +451,45 @@ def _storm_terms(
     return terms
 
 
+def joint_step(
+    state: PandaState,
+    action: Float[Array, " 7"],
+    config: PandaReachConfig,
+    lower: Float[Array, " 7"],
+    upper: Float[Array, " 7"],
+) -> PandaState:
+    """One step of the joint-space double integrator (semi-implicit Euler, ``config.dt``).
+
+    The action (joint accelerations) is clipped to ``max_joint_accel``, the velocity to
+    ``max_joint_speed`` and the position to the joint range ``[lower, upper]``; a joint
+    stopped by its limit loses its velocity.
+    """
+    accel, speed = config.max_joint_accel, config.max_joint_speed
+    qvel = jnp.clip(state.qvel + config.dt * jnp.clip(action, -accel, accel), -speed, speed)
+    unclipped = state.qpos + config.dt * qvel
+    qpos = jnp.clip(unclipped, lower, upper)
+    return PandaState(qpos=qpos, qvel=jnp.where(qpos == unclipped, qvel, 0.0))
+
+
+def _attached_points(
+    chain: Chain, spheres: Spheres
+) -> Callable[[Float[Array, " 7"]], tuple[Float[Array, " 3"], Float[Array, "3 S"]]]:
+    """``points(qpos) -> (end effector (3,), sphere centres (3, S))`` by forward kinematics."""
+    last = len(chain.body_names) - 1
+    # The sphere centres, then the end-effector site, as one attachment matrix.
+    attachment = attachment_matrix(
+        last + 1,
+        np.append(spheres.link, last),
+        np.concatenate([spheres.centre, chain.site_pos[None]]),
+    )
+
+    def points(qpos: Float[Array, " 7"]) -> tuple[Float[Array, " 3"], Float[Array, "3 S"]]:
+        world = attached_points(attachment, *link_poses(chain, qpos))
+        return world[:, -1], world[:, :-1]
+
+    return points
+
+
 def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
     """Build the Panda reaching task's pure functions.
 
@@ -472,23 +511,12 @@ def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
     target = jnp.asarray(config.target)
     box_centre = jnp.asarray(config.box_centre)
     radius = jnp.asarray(spheres.radius)
-    speed, accel = config.max_joint_speed, config.max_joint_accel
-    last = len(chain.body_names) - 1
-    # The sphere centres, then the end-effector site, as one attachment matrix.
-    attachment = attachment_matrix(
-        last + 1,
-        np.append(spheres.link, last),
-        np.concatenate([spheres.centre, chain.site_pos[None]]),
-    )
+    accel = config.max_joint_accel
+    points = _attached_points(chain, spheres)
     if isinstance(config.cost, OursCost):
         terms_of = _ours_terms(config.cost, target, lower, upper, accel)
     else:
         terms_of = _storm_terms(config.cost, target, lower, upper, config, chain, spheres)
-
-    def points(qpos: Float[Array, " 7"]) -> tuple[Float[Array, " 3"], Float[Array, "3 S"]]:
-        """The end effector ``(3,)`` and the sphere centres ``(3, S)``."""
-        world = attached_points(attachment, *link_poses(chain, qpos))
-        return world[:, -1], world[:, :-1]
 
     def gaps(centres: Float[Array, "3 S"], theta: Float[Array, " 3"]) -> Float[Array, " S"]:
         return box_signed_distance(centres, box_centre, theta) - radius
@@ -513,10 +541,7 @@ def make_reach(config: PandaReachConfig = PandaReachConfig()) -> PandaReach:
         state: PandaState, action: Float[Array, " 7"], theta: Float[Array, " 3"]
     ) -> PandaState:
         del theta  # the box does not move the robot
-        qvel = jnp.clip(state.qvel + config.dt * jnp.clip(action, -accel, accel), -speed, speed)
-        unclipped = state.qpos + config.dt * qvel
-        qpos = jnp.clip(unclipped, lower, upper)
-        return PandaState(qpos=qpos, qvel=jnp.where(qpos == unclipped, qvel, 0.0))
+        return joint_step(state, action, config, lower, upper)
 
     def reward(
         state: PandaState, action: Float[Array, " 7"], theta: Float[Array, " 3"]
@@ -543,7 +568,7 @@ def make_env(config: PandaReachConfig = PandaReachConfig()) -> Env:
 
 
 def make_task(cost: str | OursCost | StormCost = "ours", **overrides) -> Task:
-    """Panda with Table 1's settings: T = 150, M = 20, n_e = 10, 480 steps, sigma_eps fixed.
+    """Panda with Table 1's settings: T = 150, K = 20, n_e = 10, 480 steps, sigma_eps fixed.
 
     Args:
         cost: the cost, a name of :data:`COSTS` (``"ours"``, ``"storm"``) or a cost

@@ -65,7 +65,7 @@ def make_env() -> Env:
 
 
 def make_task(**overrides) -> Task:
-    """Pendulum with Table 1's settings: T = 10, M = 10, n_e = 10 (section 5.4), 200 steps."""
+    """Pendulum with Table 1's settings: T = 10, K = 10, n_e = 10 (section 5.4), 200 steps."""
     task = Task(
         name="pendulum",
         env=make_env(),

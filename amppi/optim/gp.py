@@ -57,12 +57,14 @@ from amppi.optim.lbfgs import maximise_on_cube
 __all__ = [
     "ACQ_SAMPLERS",
     "ACQ_STARTS",
+    "MAP_OPTIONS",
     "REFITS",
     "GPState",
     "make_gp_hetero",
     "make_gp_hetero_map",
     "make_gp_homo",
     "make_gp_homo_map",
+    "map_variant",
     "model_keys",
 ]
 
@@ -431,6 +433,14 @@ def make_gp_hetero(
     )
 
 
+MAP_OPTIONS = {
+    "hyper_prior": "informative",
+    "acq_sampler": "sobol",
+    "acq_samples": 2048,
+    "acq_starts": "roulette",
+}
+"""The options the ``-map`` variants change (see :func:`map_variant`)."""
+
 _MAP_DOC = """with MAP hyper-parameters and Optuna's acquisition search (ours, beside the paper's).
 
     What it changes in :func:`{base}`, whose other defaults it keeps:
@@ -449,49 +459,35 @@ _MAP_DOC = """with MAP hyper-parameters and Optuna's acquisition search (ours, b
     """
 
 
-@forwards_options(make_gp_homo)
-def make_gp_homo_map(
-    dim: int,
-    budget: int,
-    *,
-    hyper_prior: str = "informative",
-    acq_sampler: str = "sobol",
-    acq_samples: int = 2048,
-    acq_starts: str = "roulette",
-    **options: Any,
-) -> Optimiser:
-    return make_gp_homo(
-        dim,
-        budget,
-        hyper_prior=hyper_prior,
-        acq_sampler=acq_sampler,
-        acq_samples=acq_samples,
-        acq_starts=acq_starts,
-        **options,
-    )
+def map_variant(base: Callable[..., Optimiser], doc: str) -> Callable[..., Optimiser]:
+    """``base`` (:func:`make_gp_homo` or :func:`make_gp_hetero`) with :data:`MAP_OPTIONS` as
+    its defaults; every other option is forwarded (and listed in its signature)."""
+
+    @forwards_options(base)
+    def factory(
+        dim: int,
+        budget: int,
+        *,
+        hyper_prior: str = MAP_OPTIONS["hyper_prior"],
+        acq_sampler: str = MAP_OPTIONS["acq_sampler"],
+        acq_samples: int = MAP_OPTIONS["acq_samples"],
+        acq_starts: str = MAP_OPTIONS["acq_starts"],
+        **options: Any,
+    ) -> Optimiser:
+        return base(
+            dim,
+            budget,
+            hyper_prior=hyper_prior,
+            acq_sampler=acq_sampler,
+            acq_samples=acq_samples,
+            acq_starts=acq_starts,
+            **options,
+        )
+
+    factory.__name__ = factory.__qualname__ = f"{base.__name__}_map"
+    factory.__doc__ = doc + _MAP_DOC.format(base=base.__name__)
+    return factory
 
 
-@forwards_options(make_gp_hetero)
-def make_gp_hetero_map(
-    dim: int,
-    budget: int,
-    *,
-    hyper_prior: str = "informative",
-    acq_sampler: str = "sobol",
-    acq_samples: int = 2048,
-    acq_starts: str = "roulette",
-    **options: Any,
-) -> Optimiser:
-    return make_gp_hetero(
-        dim,
-        budget,
-        hyper_prior=hyper_prior,
-        acq_sampler=acq_sampler,
-        acq_samples=acq_samples,
-        acq_starts=acq_starts,
-        **options,
-    )
-
-
-make_gp_homo_map.__doc__ = "GP-BO_homo " + _MAP_DOC.format(base="make_gp_homo")
-make_gp_hetero_map.__doc__ = "GP-BO_hetero " + _MAP_DOC.format(base="make_gp_hetero")
+make_gp_homo_map = map_variant(make_gp_homo, "GP-BO_homo ")
+make_gp_hetero_map = map_variant(make_gp_hetero, "GP-BO_hetero ")

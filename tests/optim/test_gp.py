@@ -224,27 +224,19 @@ def test_every_option_is_a_named_keyword():
             factory(2, 10, fit_restart=3)
 
 
-@pytest.mark.parametrize(
-    ("variant", "base"),
-    [("make_gp_homo_map", "make_gp_homo"), ("make_gp_hetero_map", "make_gp_hetero")],
-)
-def test_map_variants_are_their_base_with_priors_and_optunas_start_search(
-    monkeypatch, variant, base
-):
+def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
     calls = []
-    monkeypatch.setattr(gp, base, lambda dim, budget, **options: calls.append(options))
-    getattr(gp, variant)(2, 10, delta=2.0)
-    assert calls == [
-        {
-            "hyper_prior": "informative",
-            "acq_sampler": "sobol",
-            "acq_samples": 2048,
-            "acq_starts": "roulette",
-            "delta": 2.0,
-        }
-    ]
-    name = variant.removeprefix("make_").replace("_", "-")  # e.g. gp-homo-map
-    assert {"hyper_prior", "fit_restarts"} <= set(registry.option_names(name))
+
+    def base(dim, budget, *, num_initial=5, **options):
+        calls.append(options | {"num_initial": num_initial})
+
+    gp.map_variant(base, "")(2, 10, delta=2.0)
+    assert calls == [gp.MAP_OPTIONS | {"delta": 2.0, "num_initial": 5}]
+    for name in ("gp-homo-map", "gp-hetero-map"):
+        parameters = inspect.signature(registry.get(name)).parameters
+        assert {k: parameters[k].default for k in gp.MAP_OPTIONS} == gp.MAP_OPTIONS
+        assert "fit_restarts" in registry.option_names(name)  # forwarded, and listed
+    assert "svi_steps" in registry.option_names("gp-hetero-map")
 
 
 @pytest.mark.parametrize(
