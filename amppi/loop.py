@@ -29,6 +29,7 @@ __all__ = [
     "EvalMetrics",
     "RunCarry",
     "RunResult",
+    "Trajectory",
     "INITIAL_DESIGNS",
     "concatenate",
     "design_size",
@@ -36,6 +37,7 @@ __all__ = [
     "make_controller",
     "make_evaluate",
     "make_run",
+    "make_trajectory",
 ]
 
 
@@ -84,16 +86,25 @@ def make_controller(
     return mppi(env.step, lambda s, a, theta: -env.reward(s, a, theta), config)
 
 
-def make_evaluate(
-    task: Task, config: EvalConfig = EvalConfig()
-) -> Callable[[Array, MPPIParams, GammaParams], tuple[Float[Array, ""], EvalMetrics]]:
-    """Build ``evaluate(key, params, psi) -> (g, metrics)`` for ``task`` (pure, jittable).
+class Trajectory(NamedTuple):
+    """One closed-loop episode under the true system, step by step.
 
-    A diverging episode makes g non-finite; the optimisers record it as failed.
+    Attributes:
+        states: the states ``s_0 .. s_{L-1}`` the controller saw (a pytree of ``(L, ...)``).
+        actions: ``(L, a)`` the actions it applied.
+        rewards: ``(L,)`` the reward of each step.
     """
+
+    states: Any
+    actions: Float[Array, "L a"]
+    rewards: Float[Array, " L"]
+
+
+def _make_episode(task: Task, config: EvalConfig, record: bool) -> Callable:
+    """``episode(key, params, psi)``: ``(rewards, non-finite rollouts, kept plans)`` per
+    step, plus ``(states, actions)`` when ``record``; MPPI against the true theta."""
     num_samples = config.num_samples or task.num_samples
     horizon = config.horizon or task.horizon
-    num_episodes = config.num_episodes or task.num_episodes
     episode_length = config.episode_length or task.episode_length
     env = task.env
     true_theta = jnp.asarray(task.true_theta)
@@ -107,16 +118,47 @@ def make_evaluate(
             state, cstate = carry
             action, cstate, info = controller.step(step_key, cstate, state, params, psi)
             reward = env.reward(state, action, true_theta)
-            return (env.step(state, action, true_theta), cstate), (
-                reward,
-                info.num_nonfinite,
-                info.all_nonfinite,
-            )
+            out = (reward, info.num_nonfinite, info.all_nonfinite)
+            out += (state, action) if record else ()
+            return (env.step(state, action, true_theta), cstate), out
 
         carry = (state, controller.init(plan_key))
-        _, (rewards, nonfinite, kept) = jax.lax.scan(
-            control_step, carry, jax.random.split(steps_key, episode_length)
-        )
+        _, per_step = jax.lax.scan(control_step, carry, jax.random.split(steps_key, episode_length))
+        return per_step
+
+    return episode
+
+
+def make_trajectory(
+    task: Task, config: EvalConfig = EvalConfig()
+) -> Callable[[Array, MPPIParams, GammaParams], Trajectory]:
+    """Build ``trajectory(key, params, psi) -> Trajectory``: one episode of
+    :func:`make_evaluate`'s, recorded (the same key gives that episode's states).
+
+    For pictures and analysis of a tuned controller (``experiments/render.py``); the
+    evaluation itself does not record states.
+    """
+    episode = _make_episode(task, config, record=True)
+
+    def trajectory(key: Array, params: MPPIParams, psi: GammaParams) -> Trajectory:
+        rewards, _, _, states, actions = episode(key, params, psi)
+        return Trajectory(states, actions, rewards)
+
+    return trajectory
+
+
+def make_evaluate(
+    task: Task, config: EvalConfig = EvalConfig()
+) -> Callable[[Array, MPPIParams, GammaParams], tuple[Float[Array, ""], EvalMetrics]]:
+    """Build ``evaluate(key, params, psi) -> (g, metrics)`` for ``task`` (pure, jittable).
+
+    A diverging episode makes g non-finite; the optimisers record it as failed.
+    """
+    num_episodes = config.num_episodes or task.num_episodes
+    step_outputs = _make_episode(task, config, record=False)
+
+    def episode(key: Array, params: MPPIParams, psi: GammaParams):
+        rewards, nonfinite, kept = step_outputs(key, params, psi)
         return jnp.sum(rewards), jnp.sum(nonfinite), jnp.sum(kept)
 
     def evaluate(key: Array, params: MPPIParams, psi: GammaParams):

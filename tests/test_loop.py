@@ -3,9 +3,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import make
-from amppi.loop import EvalConfig, concatenate, make_chunked_run, make_evaluate, make_run
+from amppi.loop import (
+    EvalConfig,
+    concatenate,
+    make_chunked_run,
+    make_evaluate,
+    make_run,
+    make_trajectory,
+)
 from amppi.optim import registry
 
 
@@ -109,3 +117,15 @@ def test_every_method_of_a_seed_starts_from_the_same_initial_design():
     assert any(np.array_equal(worst.x[0, 0], point) for point in np.asarray(both.x[0, :3]))
     assert float(worst.g[0, 0]) <= float(both.g[0, 0])
     assert not np.array_equal(worst.x[0, 1], worst.x[1, 1])
+
+
+def test_a_recorded_trajectory_is_the_evaluated_episode():
+    task = make("pendulum")
+    config = EvalConfig(num_samples=8, horizon=3, num_episodes=2, episode_length=5)
+    params = MPPIParams(jnp.asarray(0.5), jnp.asarray(2.0))
+    psi = GammaParams(jnp.array([1.0]), jnp.array([0.05]))
+    key = jax.random.key(3)
+    _, metrics = make_evaluate(task, config)(key, params, psi)
+    trajectory = make_trajectory(task, config)(jax.random.split(key, 2)[1], params, psi)
+    assert trajectory.states.shape == (5, 2) and trajectory.actions.shape == (5, 1)
+    np.testing.assert_allclose(trajectory.rewards.sum(), metrics.returns[1], rtol=1e-6)
