@@ -10,6 +10,7 @@ from amppi.control.mppi import (
     mppi_weights,
     rollout_cost,
 )
+from amppi.control.realtime import RealtimeCarry, RealtimeController, realtime
 
 __all__ = [
     "Controller",
@@ -17,7 +18,10 @@ __all__ = [
     "MPPIInfo",
     "MPPIParams",
     "MPPIState",
+    "RealtimeCarry",
+    "RealtimeController",
     "mppi",
     "mppi_weights",
+    "realtime",
     "rollout_cost",
 ]

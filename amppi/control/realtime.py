@@ -1,0 +1,154 @@
+"""A host-facing MPPI step for real-time use: host arrays in, host action out.
+
+A controller that drives a real robot or a foreign simulator calls one control step
+at a time and waits for the action. :func:`realtime` wraps a :class:`Controller`
+(Eq. (2) of section 2.1, see :mod:`amppi.control.mppi`) so that each call
+
+- takes the observed state as a host (NumPy) array: one host-to-device transfer;
+- runs one compiled program: the PRNG key is split, the step drawn, the plan shifted
+  and the key, plan, phi and psi kept on the device between calls (no other transfer);
+- returns the action ``(A,)`` as a NumPy array: one device-to-host transfer.
+
+The program is compiled ahead of time when :func:`realtime` is called (for the shapes
+and dtypes of ``example_observation``), so the first real step never compiles. The
+first few executions of a compiled program still pay one-time costs (buffer
+allocation, thread-pool start-up, caches), so call :meth:`RealtimeController.warmup`
+before the first real step; it runs the step on a copy of the state and discards the
+result, so the plan and key the real loop starts from are untouched::
+
+    rt = realtime(make_controller(task), observation, params, psi)   # compiles here
+    carry = rt.init(jax.random.key(0), params, psi)
+    rt.warmup(carry, observation)                  # before the robot moves
+    while running:
+        action, carry = rt.step(carry, read_sensors())   # NumPy in, NumPy out
+        apply(action)
+
+phi and psi live in the carry as traced values: :meth:`RealtimeController.retune`
+changes them without recompiling.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool
+
+from amppi.control.mppi import Controller, MPPIParams, MPPIState
+from amppi.distributions import GammaParams
+
+__all__ = ["RealtimeCarry", "RealtimeController", "realtime"]
+
+
+class RealtimeCarry(NamedTuple):
+    """What stays on the device between real-time control steps.
+
+    Attributes:
+        key: the PRNG key the next step splits.
+        plan: the controller state (the ``(T, A)`` nominal plan).
+        params: phi, the MPPI temperature and noise std (traced).
+        psi: the Gamma mean and std of theta, ``(P,)`` each (traced).
+        all_nonfinite: ``()`` True when the last step found no finite rollout and kept
+            its plan (:class:`~amppi.control.MPPIInfo`); read it only when needed, as
+            reading it is a transfer.
+    """
+
+    key: Array
+    plan: MPPIState
+    params: MPPIParams
+    psi: GammaParams
+    all_nonfinite: Bool[Array, ""]
+
+
+@dataclasses.dataclass(frozen=True)
+class RealtimeController:
+    """One ahead-of-time compiled control step, called with host arrays.
+
+    Build it with :func:`realtime`. ``compiled`` maps ``(carry, observation)`` to
+    ``(action, carry)`` on the device; it is compiled for threefry keys (the default
+    ``jax.random.key``), so :meth:`init` takes one.
+    """
+
+    controller: Controller
+    compiled: Any
+
+    def init(self, key: Array, params: MPPIParams, psi: GammaParams) -> RealtimeCarry:
+        """The carry of a new episode: the controller's initial plan, on the device."""
+        plan_key, step_key = jax.random.split(key)
+        carry = RealtimeCarry(
+            key=step_key,
+            plan=self.controller.init(plan_key),
+            params=MPPIParams(jnp.asarray(params.temperature), jnp.asarray(params.noise_std)),
+            psi=GammaParams(jnp.asarray(psi.mean), jnp.asarray(psi.std)),
+            all_nonfinite=jnp.asarray(False),
+        )
+        return jax.device_put(carry)
+
+    def step(self, carry: RealtimeCarry, observation: Any) -> tuple[np.ndarray, RealtimeCarry]:
+        """One control step: the host observation in, the ``(A,)`` host action out.
+
+        Args:
+            carry: the device-resident carry (:meth:`init` or the previous step's).
+            observation: the observed true state, a host array (or pytree of them) of
+                the example's shapes and dtypes.
+
+        Returns:
+            The action to apply as a NumPy ``(A,)`` array, and the next carry (on the
+            device; nothing of it is transferred).
+        """
+        action, carry = self.compiled(carry, observation)
+        return np.asarray(action), carry
+
+    def warmup(self, carry: RealtimeCarry, observation: Any, calls: int = 3) -> None:
+        """Run ``calls`` steps from ``carry`` and discard them (one-time run-time costs).
+
+        The carry passed in is not changed (steps are pure), so the real loop starts
+        from it as if the warm-up had not happened.
+        """
+        for _ in range(calls):
+            _, carry = self.step(carry, observation)
+
+    def retune(self, carry: RealtimeCarry, params: MPPIParams, psi: GammaParams) -> RealtimeCarry:
+        """The carry with new phi and psi (same shapes: no recompilation)."""
+        tuned = MPPIParams(jnp.asarray(params.temperature), jnp.asarray(params.noise_std))
+        return carry._replace(
+            params=jax.device_put(tuned),
+            psi=jax.device_put(GammaParams(jnp.asarray(psi.mean), jnp.asarray(psi.std))),
+        )
+
+
+def realtime(
+    controller: Controller,
+    example_observation: Any,
+    example_params: MPPIParams,
+    example_psi: GammaParams,
+) -> RealtimeController:
+    """Compile ``controller.step`` for host-synced real-time use (ahead of time).
+
+    Args:
+        controller: an MPPI controller (:func:`amppi.control.mppi` or
+            :func:`amppi.loop.make_controller`).
+        example_observation: a state of the shapes and dtypes the real loop will pass
+            (host or device arrays); its values are not used.
+        example_params, example_psi: phi and psi of the shapes the real loop will use
+            (e.g. scalar temperature and noise std, ``(P,)`` psi).
+
+    Returns:
+        A :class:`RealtimeController` whose program is already compiled.
+    """
+
+    def one_step(carry: RealtimeCarry, observation: Any):
+        key, step_key = jax.random.split(carry.key)
+        action, plan, info = controller.step(
+            step_key, carry.plan, observation, carry.params, carry.psi
+        )
+        return action, carry._replace(key=key, plan=plan, all_nonfinite=info.all_nonfinite)
+
+    shell = RealtimeController(controller=controller, compiled=None)
+    example_carry = shell.init(jax.random.key(0), example_params, example_psi)
+    observation = jax.tree.map(jnp.asarray, example_observation)
+    compiled = jax.jit(one_step).lower(example_carry, observation).compile()
+    return dataclasses.replace(shell, compiled=compiled)
