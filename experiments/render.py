@@ -107,12 +107,16 @@ def _pendulum_frames(trajectory: Trajectory, size: int) -> Frames:
 def _mujoco_frames(
     model, qpos: np.ndarray, size: int, set_state: Callable, decorate: Callable | None = None
 ) -> Frames:
-    """Frames of ``model`` at each row of ``qpos`` (``set_state(data, row)`` applies one)."""
+    """Frames of ``model`` at each row of ``qpos`` (``set_state(data, row)`` applies one),
+    seen by the model's ``track`` camera where it has one, else MuJoCo's free camera."""
     import mujoco
 
     data = mujoco.MjData(model)
     camera = mujoco.MjvCamera()
     mujoco.mjv_defaultFreeCamera(model, camera)
+    tracking = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
+    if tracking >= 0:  # gymnasium's cheetah: a camera that follows the torso
+        camera.type, camera.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, tracking
     out = []
     with mujoco.Renderer(model, size, size) as renderer:
         for row in qpos:
