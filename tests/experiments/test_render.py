@@ -45,8 +45,9 @@ def test_best_row_is_the_largest_finite_g_of_the_method():
 def test_a_run_s_best_pendulum_candidate_becomes_a_gif(tmp_path):
     x = [0.1, 0.5, 0.5, 0.5]
     write_run(tmp_path, [("random", 0, 0, -900.0, [0.9] * 4), ("random", 0, 1, -100.0, x)])
-    (gif,) = render.main([str(tmp_path), "--method", "random", "--steps", "3", "--size", "48"])
+    gif, *mp4 = render.main([str(tmp_path), "--method", "random", "--steps", "3", "--size", "48"])
     assert gif == tmp_path / "videos" / "pendulum_random.gif"
+    assert mp4 in ([], [gif.with_suffix(".mp4")])  # the MP4 where imageio-ffmpeg is installed
     video = iio.imread(gif)
     assert video.shape == (3, 48, 48, 3)
     assert video.std() > 0  # something is drawn
