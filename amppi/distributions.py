@@ -16,7 +16,14 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-__all__ = ["GammaParams", "gamma_shape_rate", "sample_theta", "validate_gamma"]
+__all__ = [
+    "THETA_SAMPLERS",
+    "GammaParams",
+    "gamma_shape_rate",
+    "sample_theta",
+    "standard_gamma_mt",
+    "validate_gamma",
+]
 
 
 class GammaParams(NamedTuple):
@@ -52,12 +59,74 @@ def gamma_shape_rate(psi: GammaParams) -> tuple[Float[Array, " P"], Float[Array,
     return psi.mean**2 / variance, psi.mean / variance
 
 
-def sample_theta(key: Array, psi: GammaParams, num: int) -> Float[Array, "num P"]:
+THETA_SAMPLERS = ("jax", "marsaglia-tsang")
+
+
+def standard_gamma_mt(
+    key: Array, alpha: Float[Array, " P"], shape: tuple[int, int], proposals: int = 4
+) -> Float[Array, "num P"]:
+    """Exact ``Gamma(alpha, 1)`` draws of ``shape = (num, P)`` by Marsaglia and Tsang (2000).
+
+    For ``a = alpha + 1`` (the boost ``Gamma(alpha) = Gamma(alpha + 1) U^(1 / alpha)``
+    makes every shape valid), ``d = a - 1/3``, ``c = 1 / sqrt(9 d)``: ``x ~ N(0, 1)``,
+    ``v = (1 + c x)^3`` is accepted when ``v > 0`` and ``log u < x^2 / 2 + d - d v + d log
+    v``, and ``d v`` is then an exact ``Gamma(a)`` draw. ``proposals`` candidates per draw
+    are made in one batch and the first accepted is kept (acceptance is above 95 % for
+    every ``a >= 1``); the rare draws with none accepted are redrawn in a
+    ``lax.while_loop`` until they are, so the result is exact whatever ``proposals``.
+
+    Not reparameterised (the accepted proposal's index is discrete): for gradients with
+    respect to psi use :func:`sample_theta`'s default, ``jax.random.gamma``.
+    """
+    num, dim = shape
+    boosted = alpha + 1.0
+    d = boosted - 1.0 / 3.0
+    c = 1.0 / jnp.sqrt(9.0 * d)
+
+    def propose(key: Array) -> tuple[Array, Array]:
+        normal_key, uniform_key = jax.random.split(key)
+        x = jax.random.normal(normal_key, (proposals, num, dim), alpha.dtype)
+        log_u = jnp.log(jax.random.uniform(uniform_key, (proposals, num, dim), alpha.dtype))
+        v = (1.0 + c * x) ** 3
+        safe_v = jnp.where(v > 0, v, 1.0)
+        accepted = (v > 0) & (log_u < 0.5 * x**2 + d - d * safe_v + d * jnp.log(safe_v))
+        first = jnp.argmax(accepted, axis=0)
+        value = jnp.take_along_axis(d * safe_v, first[None], axis=0)[0]
+        return value, jnp.any(accepted, axis=0)
+
+    boost_key, first_key, retry_key = jax.random.split(key, 3)
+    value, done = propose(first_key)
+
+    def retry(carry):
+        key, value, done = carry
+        key, draw_key = jax.random.split(key)
+        new_value, new_done = propose(draw_key)
+        return key, jnp.where(done, value, new_value), done | new_done
+
+    _, value, _ = jax.lax.while_loop(
+        lambda carry: ~jnp.all(carry[2]), retry, (retry_key, value, done)
+    )
+    uniform = jax.random.uniform(boost_key, shape, alpha.dtype, minval=jnp.finfo(alpha.dtype).tiny)
+    return value * uniform ** (1.0 / alpha)
+
+
+def sample_theta(
+    key: Array, psi: GammaParams, num: int, sampler: str = "jax"
+) -> Float[Array, "num P"]:
     """Draw ``num`` independent theta vectors, ``theta[k, p] ~ Gamma(alpha_p, beta_p)``.
 
-    Reparameterised: ``jax.random.gamma`` differentiates through its draws
-    (implicit reparameterisation), and the rate enters as a scale, ``x / beta``.
+    ``sampler = "jax"`` (the default): ``jax.random.gamma``, reparameterised (implicit
+    reparameterisation; the rate enters as a scale, ``x / beta``).
+    ``"marsaglia-tsang"``: :func:`standard_gamma_mt`, the same distribution exactly from
+    other random numbers, cheaper on a CPU (``benchmarks/RESULTS.md``), not
+    reparameterised.
     """
     alpha, beta = gamma_shape_rate(psi)
-    standard = jax.random.gamma(key, alpha, shape=(num, alpha.shape[0]), dtype=alpha.dtype)
+    shape = (num, alpha.shape[0])
+    if sampler == "jax":
+        standard = jax.random.gamma(key, alpha, shape=shape, dtype=alpha.dtype)
+    elif sampler == "marsaglia-tsang":
+        standard = standard_gamma_mt(key, alpha, shape)
+    else:
+        raise ValueError(f"sampler must be one of {THETA_SAMPLERS}, got {sampler!r}")
     return standard / beta

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from amppi.distributions import GammaParams, sample_theta
+from amppi.distributions import THETA_SAMPLERS, GammaParams, sample_theta
 
 __all__ = [
     "Controller",
@@ -68,6 +68,10 @@ class MPPIConfig:
             (noise, theta, costs) along K, e.g. :func:`amppi.sharding.shard_rollouts`;
             the Eq. (2) normalisation then reduces across devices. ``None``: no
             constraint (one device, or whatever the caller's jit decides).
+        theta_sampler: how each rollout's theta is drawn from ``Gamma(psi)``
+            (:func:`~amppi.distributions.sample_theta`): ``"jax"`` (``jax.random.gamma``,
+            the default every reported run used) or ``"marsaglia-tsang"`` (the same
+            distribution exactly, from other random numbers; cheaper on a CPU).
     """
 
     num_samples: int
@@ -75,6 +79,7 @@ class MPPIConfig:
     action_low: tuple[float, ...]
     action_high: tuple[float, ...]
     rollout_sharding: jax.sharding.Sharding | None = None
+    theta_sampler: str = "jax"
 
     def __post_init__(self) -> None:
         for field in ("num_samples", "horizon"):
@@ -100,6 +105,11 @@ class MPPIConfig:
             raise ValueError(
                 f"MPPIConfig.rollout_sharding must be a jax.sharding.Sharding or None, "
                 f"got {self.rollout_sharding!r}"
+            )
+        if self.theta_sampler not in THETA_SAMPLERS:
+            raise ValueError(
+                f"MPPIConfig.theta_sampler must be one of {THETA_SAMPLERS}, "
+                f"got {self.theta_sampler!r}"
             )
         object.__setattr__(self, "action_low", tuple(float(v) for v in low))
         object.__setattr__(self, "action_high", tuple(float(v) for v in high))
@@ -293,7 +303,7 @@ def mppi(
             jax.random.normal(noise_key, (num_samples, horizon, action_dim), nominal.dtype)
         )
         perturbed = jnp.clip(nominal + noise, low, high)
-        thetas = split_rollouts(sample_theta(theta_key, psi, num_samples))
+        thetas = split_rollouts(sample_theta(theta_key, psi, num_samples, config.theta_sampler))
         costs = split_rollouts(jax.vmap(cost_of, in_axes=(None, 0, 0))(state, perturbed, thetas))
         weights = mppi_weights(costs, nominal, perturbed, params)
         all_nonfinite = ~jnp.any(weights > 0)
