@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import statistics
+import time
+from collections.abc import Callable, Sequence
+
+import jax
 
 from experiments import machine as describe
 
@@ -19,3 +23,16 @@ def emit_table(lines: Sequence[str], out: str | None) -> None:
     if out:
         with open(out, "a") as f:
             f.write(table + "\n")
+
+
+def median_seconds(fn: Callable, args: Sequence, repeats: int, warm_up: bool = True) -> float:
+    """Median seconds of ``repeats`` calls ``block_until_ready(fn(*args))``, after one
+    untimed call when ``warm_up`` (which compiles a ``jax.jit`` function)."""
+    if warm_up:
+        jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)

@@ -88,7 +88,7 @@ from amppi.control import MPPIParams, mppi_weights, realtime, rollout_cost  # no
 from amppi.distributions import GammaParams, sample_theta  # noqa: E402
 from amppi.envs import pendulum  # noqa: E402
 from amppi.loop import make_controller  # noqa: E402
-from benchmarks.common import machine  # noqa: E402
+from benchmarks.common import machine, median_seconds  # noqa: E402
 
 PEERS = ("amppi", "pytorch_mppi", "jax_mppi")
 DISTRIBUTIONS = {"amppi": "amppi", "pytorch_mppi": "pytorch-mppi", "jax_mppi": "jax-mppi"}
@@ -393,13 +393,7 @@ def measure(runners: Sequence[Runner], setting: Setting) -> list[Row]:
 
 def time_ms(fn: Callable, *args, repeats: int) -> float:
     """Median milliseconds of ``block_until_ready(fn(*args))`` after one warm-up call."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_seconds(fn, args, repeats)
 
 
 def box_muller_normal(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:

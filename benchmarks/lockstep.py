@@ -22,19 +22,14 @@ import jax.numpy as jnp  # noqa: E402
 from amppi import envs  # noqa: E402
 from amppi.loop import EvalConfig, make_run  # noqa: E402
 from amppi.optim import registry  # noqa: E402
-from benchmarks.common import emit_table, machine  # noqa: E402
+from benchmarks.common import emit_table, machine, median_seconds  # noqa: E402
 
 
 def timed(fn, keys, repeats: int) -> tuple[float, float]:
     start = time.perf_counter()
     compiled = jax.jit(jax.vmap(fn)).lower(keys).compile()
     compile_s = time.perf_counter() - start
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(compiled(keys))
-        times.append(time.perf_counter() - start)
-    return compile_s, sorted(times)[len(times) // 2]
+    return compile_s, median_seconds(compiled, (keys,), repeats, warm_up=False)
 
 
 def main() -> None:

@@ -56,7 +56,7 @@ from amppi import envs  # noqa: E402
 from amppi.envs import mjx_common  # noqa: E402
 from amppi.loop import EvalConfig, make_controller, make_run  # noqa: E402
 from amppi.optim import registry  # noqa: E402
-from benchmarks.common import machine  # noqa: E402
+from benchmarks.common import machine, median_seconds  # noqa: E402
 from benchmarks.mjx_systems import mid_params  # noqa: E402
 
 FULL_EPISODE = 200
@@ -153,13 +153,7 @@ def time_mppi_step(task: envs.Task, repeats: int) -> tuple[float, float]:
     start = time.perf_counter()
     compiled = jax.jit(ctrl.step).lower(*args).compile()
     compile_s = time.perf_counter() - start
-    jax.block_until_ready(compiled(*args))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - start)
-    return compile_s, 1e3 * statistics.median(times)
+    return compile_s, 1e3 * median_seconds(compiled, args, repeats)
 
 
 def bench(

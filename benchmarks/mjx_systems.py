@@ -30,7 +30,6 @@ import dataclasses
 import importlib
 import math
 import pathlib
-import statistics
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -50,7 +49,7 @@ from amppi.distributions import GammaParams, sample_theta  # noqa: E402
 from amppi.envs import mjx_common  # noqa: E402
 from amppi.envs.base import Task  # noqa: E402
 from amppi.loop import make_controller  # noqa: E402
-from benchmarks.common import machine  # noqa: E402
+from benchmarks.common import machine, median_seconds  # noqa: E402
 
 PANDA_SAMPLES, PANDA_HORIZON, PANDA_TARGET_HZ = 500, 30, 125.0
 RATIO_TARGET = 0.9
@@ -72,13 +71,7 @@ class Row:
 
 def time_calls(fn: Callable, args: Sequence, repeats: int) -> float:
     """Median seconds of ``repeats`` calls after a warm-up call (which compiles)."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return median_seconds(fn, args, repeats)
 
 
 def mid_params(task: Task) -> tuple[MPPIParams, GammaParams]:
