@@ -1,0 +1,160 @@
+"""amppi.tune: the sweep's compiled loop on one system, its result, and its input errors."""
+
+import dataclasses
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import amppi
+from amppi.envs import Env, pendulum
+
+TINY = dict(num_samples=4, horizon=3, episode_length=5, num_episodes=1, iterations=3, seeds=1)
+SMALL_BORE = dict(epochs=5, hidden=(8,), num_candidates=16, num_starts=2, ascent_steps=2)
+
+
+def _in_range(value: float, bounds: tuple[float, float]) -> bool:
+    return bounds[0] - 1e-5 <= value <= bounds[1] + 1e-5
+
+
+def test_pendulum_best_in_ranges_controller_steps_and_new_ranges_do_not_recompile():
+    traced = []  # the functions JAX traces (then lowers and compiles, or loads from cache)
+    listening = [True]
+
+    def listener(event, duration, **kwargs):
+        if listening[0] and event == "/jax/core/compile/jaxpr_trace_duration":
+            traced.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    result = amppi.tune(
+        "pendulum",
+        ["random", "bore-mlp"],
+        num_initial=0,
+        options={"bore-mlp": {**SMALL_BORE, "num_initial": 1}},
+        progress=False,
+        **TINY,
+    )
+    task = result.task
+    assert result.methods == ("random", "bore-mlp") and result.seeds == (0,)
+    assert result.history.x.shape == (2, 1, 3, 4) and result.history.g.shape == (2, 1, 3)
+    for m, method in enumerate(result.methods):
+        best = result.best[method]
+        assert best.g == np.max(result.history.g[m])
+        assert np.array_equal(best.x, result.history.x[m, 0, best.iteration])
+        assert _in_range(best.phi["temperature"], task.temperature_range)
+        assert _in_range(best.phi["noise_std"], task.noise_std_range)
+        assert _in_range(best.psi["length_mean"], task.theta_mean_ranges[0])
+        assert _in_range(best.psi["length_std"], task.theta_std_ranges[0])
+    assert result.best_method in result.methods
+
+    tuned = result.controller("bore-mlp")
+    assert float(tuned.params.temperature) == pytest.approx(
+        result.best["bore-mlp"].phi["temperature"]
+    )
+    cstate = tuned.init(jax.random.key(0))
+    action, cstate, info = tuned.step(jax.random.key(1), cstate, jnp.array([3.0, 0.0]))
+    assert action.shape == (1,) and bool(jnp.all(jnp.abs(action) <= pendulum.MAX_TORQUE))
+    assert cstate.nominal.shape == (3, 1) and info.weights.shape == (4,)
+
+    first = len(traced)
+    narrow = amppi.tune(
+        "pendulum",
+        ["random", "bore-mlp"],
+        num_initial=0,
+        options={"bore-mlp": {**SMALL_BORE, "num_initial": 1}},
+        progress=False,
+        theta_mean_ranges=[(0.9, 1.1)],
+        temperature_range=(1.0, 2.0),
+        **TINY,
+    )
+    listening[0] = False
+    assert traced[:first].count("_advance") == 1
+    assert "_init" not in traced[first:] and "_advance" not in traced[first:]
+    # the same asks (random's do not depend on g), decoded into the new ranges
+    np.testing.assert_array_equal(narrow.history.x[0], result.history.x[0])
+    assert _in_range(narrow.best["random"].psi["length_mean"], (0.9, 1.1))
+    assert _in_range(narrow.best["random"].phi["temperature"], (1.0, 2.0))
+
+
+def test_import_amppi_is_light_and_tune_is_callable():
+    code = "import sys, amppi; assert not {'jax', 'amppi.tuning'} & set(sys.modules)"
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert callable(amppi.tune) and amppi.tune is amppi.tuning.tune
+
+
+def test_range_with_low_above_high_names_the_field():
+    with pytest.raises(ValueError, match=r"theta_mean_ranges\[0\] \(length_mean\): low"):
+        amppi.tune("pendulum", "random", theta_mean_ranges=[(1.6, 0.5)])
+    with pytest.raises(ValueError, match=r"temperature_range \(temperature\): low"):
+        amppi.tune("pendulum", "random", temperature_range=(50.0, 0.01))
+
+
+def test_theta_of_the_wrong_length_names_true_theta():
+    with pytest.raises(ValueError, match="true_theta has 2 entries"):
+        amppi.tune("pendulum", "random", true_theta=(1.0, 2.0))
+
+    def step(state, action, theta):  # two parameters; the caller gives one
+        mass, length = theta
+        return state + action / (mass * length)
+
+    env = Env(
+        reset=lambda key, theta: jnp.zeros(1), step=step, reward=lambda s, a, th: -(s[0] ** 2)
+    )
+    with pytest.raises(ValueError, match=r"env.step failed .*true_theta has 1 entries"):
+        amppi.tune(env, "random", **_own_fields())
+
+
+def test_env_whose_step_changes_the_state_shape_is_refused():
+    env = Env(
+        reset=lambda key, theta: jnp.zeros(2),
+        step=lambda state, action, theta: jnp.concatenate([state, action]),
+        reward=lambda state, action, theta: -jnp.sum(state**2),
+    )
+    with pytest.raises(ValueError, match=r"env.step must return a state of the shape"):
+        amppi.tune(env, "random", **_own_fields())
+
+
+def test_unknown_method_and_option_are_named():
+    with pytest.raises(ValueError, match=r"methods: unknown optimiser 'bore-nope'"):
+        amppi.tune("pendulum", ["random", "bore-nope"])
+    with pytest.raises(ValueError, match=r"options\['random'\]: unknown option 'epochs'"):
+        amppi.tune("pendulum", "random", options={"random": {"epochs": 3}})
+    with pytest.raises(ValueError, match=r"a user's Env needs the Task field\(s\) true_theta"):
+        fields = _own_fields()
+        del fields["true_theta"]
+        amppi.tune(
+            Env(lambda k, th: jnp.zeros(1), lambda s, a, th: s, lambda s, a, th: s[0]), **fields
+        )
+
+
+def _own_fields() -> dict:
+    return dict(
+        action_low=[-1.0],
+        action_high=[1.0],
+        true_theta=[1.0],
+        temperature_range=(0.1, 1.0),
+        noise_std_range=(0.1, 1.0),
+        theta_mean_ranges=[(0.5, 1.5)],
+        theta_std_ranges=[(0.01, 0.1)],
+    )
+
+
+@pytest.mark.parametrize("system", ["pendulum", "panda_reach"])
+def test_the_traced_space_decodes_as_the_task_does(system):
+    """tune compiles against a task whose ranges are arrays; its decoding must stay
+    Box.decode's (log scales, clipping, the Panda's fixed noise std)."""
+    from amppi import envs, tuning
+
+    task = envs.make(system)
+    x = jax.random.uniform(jax.random.key(0), (7, task.space.ndim), minval=-0.1, maxval=1.1)
+    traced = tuning._TracedTask(
+        **{f.name: getattr(task, f.name) for f in dataclasses.fields(task)},
+        values=tuning._values(task),
+        log=tuple(d.log for d in task.space.dims),
+    )
+    for ours, theirs in zip(traced.decode(x), task.decode(x), strict=True):
+        for a, b in zip(ours, theirs, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-5)
