@@ -32,6 +32,8 @@ import numpy as np
 from amppi import xla_flags
 
 xla_flags.configure()
+# MuJoCo chooses its OpenGL backend when first imported: a program that imports mujoco
+# before this module must set MUJOCO_GL itself (tests/conftest.py does).
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import imageio.v3 as iio  # noqa: E402
