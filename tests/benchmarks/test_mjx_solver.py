@@ -30,13 +30,19 @@ def test_quick_run_times_the_sweep_program_and_writes_table_and_json(tmp_path):
     assert [r["solver"] for r in payload["rows"]] == ["fast"]
 
 
-def test_table_states_the_speed_up_against_the_default_solver():
+def a_row(**changes) -> mjx_solver.Row:
+    """A half-cheetah default-solver row (7 methods x 3 seeds, 50-step episodes)."""
     settings = {"solver": "newton", "iterations": 100, "ls_iterations": 50}
-    default = mjx_solver.Row(
+    row = mjx_solver.Row(
         "half_cheetah", "default", settings, 7, 3, 10, 15, 10, 50, 5, 2310,
         30.0, 20.0, 80.0, 5.0, None, None,
     )  # fmt: skip
-    fast = dataclasses.replace(default, solver="fast", iteration_s=4.0)
+    return dataclasses.replace(row, **changes)
+
+
+def test_table_states_the_speed_up_against_the_default_solver():
+    default = a_row()
+    fast = a_row(solver="fast", iteration_s=4.0)
     lines = mjx_solver.markdown([default, fast], "device: test").splitlines()
     assert lines[-2].split("|")[15].strip() == "1.00x"
     assert lines[-1].split("|")[15].strip() == "5.00x"
@@ -50,11 +56,7 @@ def test_a_solver_is_a_preset_name_or_iterations_over_line_search_steps():
 
 
 def test_closed_loop_columns_compare_each_candidate_with_the_reference_solver():
-    settings = {"solver": "newton", "iterations": 4, "ls_iterations": 6}
-    row = mjx_solver.Row(
-        "fetch_reach", "4/6", settings, 2, 1, 3, 12, 10, 50, 20, 80,
-        30.0, 2.0, 8.0, 1.0, None, None,
-    )  # fmt: skip
+    row = a_row(solver="4/6", settings={"solver": "newton", "iterations": 4, "ls_iterations": 6})
     reference = np.array([[[1.0, 2.0], [3.0, 4.0]]])
     g = reference + np.array([[[0.0, 0.5], [-0.25, 0.0]]])
     compared = mjx_solver.agreement(row, g, reference)

@@ -147,6 +147,22 @@ def episode_returns(system: str, solver: str, config: EvalConfig, params, psi, k
     return np.asarray(run(keys)).ravel()
 
 
+def assert_fast_matches_default(
+    system: str, config: EvalConfig, temperature: float, min_spread: float
+) -> None:
+    """MPPI at (temperature, sigma 0.3), psi = (1, 0.05), one key: under ``fast`` the mean
+    return lies within 0.1 and every episode within 0.25 of the default's episode std."""
+    params = MPPIParams(jnp.asarray(temperature), jnp.asarray(0.3))
+    psi = GammaParams(jnp.array([1.0]), jnp.array([0.05]))
+    keys = jax.random.split(jax.random.key(0), 1)
+    fast = episode_returns(system, "fast", config, params, psi, keys)
+    default = episode_returns(system, "default", config, params, psi, keys)
+    spread = np.std(default)
+    assert spread > min_spread
+    assert abs(np.mean(fast) - np.mean(default)) < 0.1 * spread
+    assert np.max(np.abs(fast - default)) < 0.25 * spread
+
+
 @pytest.mark.slow
 def test_cheetah_closed_loop_returns_match_the_default_solver():
     """Half-Cheetah, K = 32, T = 5, 8-step episodes, 6 episodes, phi = (0.1, 0.3), psi = (1, 0.05).
@@ -159,15 +175,7 @@ def test_cheetah_closed_loop_returns_match_the_default_solver():
     8 min 20 s wall on this shared 2-core VM), too much for CI's 7-minute budget.
     """
     config = EvalConfig(num_samples=32, horizon=5, num_episodes=6, episode_length=8)
-    params = MPPIParams(jnp.asarray(0.1), jnp.asarray(0.3))
-    psi = GammaParams(jnp.array([1.0]), jnp.array([0.05]))
-    keys = jax.random.split(jax.random.key(0), 1)
-    fast = episode_returns("half_cheetah", "fast", config, params, psi, keys)
-    default = episode_returns("half_cheetah", "default", config, params, psi, keys)
-    spread = np.std(default)
-    assert spread > 0.1
-    assert abs(np.mean(fast) - np.mean(default)) < 0.1 * spread
-    assert np.max(np.abs(fast - default)) < 0.25 * spread
+    assert_fast_matches_default("half_cheetah", config, temperature=0.1, min_spread=0.1)
 
 
 @pytest.mark.slow
@@ -181,12 +189,4 @@ def test_fetch_closed_loop_returns_match_the_default_solver():
     ``fetch_reach.SOLVERS``). Slow for the same compile cost as the cheetah's.
     """
     config = EvalConfig(num_samples=32, horizon=4, num_episodes=4, episode_length=6)
-    params = MPPIParams(jnp.asarray(0.02), jnp.asarray(0.3))
-    psi = GammaParams(jnp.array([1.0]), jnp.array([0.05]))
-    keys = jax.random.split(jax.random.key(0), 1)
-    fast = episode_returns("fetch_reach", "fast", config, params, psi, keys)
-    default = episode_returns("fetch_reach", "default", config, params, psi, keys)
-    spread = np.std(default)
-    assert spread > 1e-3
-    assert abs(np.mean(fast) - np.mean(default)) < 0.1 * spread
-    assert np.max(np.abs(fast - default)) < 0.25 * spread
+    assert_fast_matches_default("fetch_reach", config, temperature=0.02, min_spread=1e-3)
