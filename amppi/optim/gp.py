@@ -366,6 +366,11 @@ def make_gp_hetero(
     without noise. Should the MAP fit diverge, the homoscedastic posterior it started
     from is used.
 
+    Defaults: the paper's model and acquisition (Guzman et al.'s noise model, SE kernel,
+    UCB with ``delta = 3``) with :func:`make_gp_homo`'s search budgets; ``svi_steps`` and
+    ``svi_learning_rate`` were checked on the heteroscedastic Branin
+    (``benchmarks/optimisers.py``), never on the sweep's Figure 3.
+
     Args:
         dim: search-space dimension ``d``.
         budget: number of evaluations, the capacity of the observation buffer.
