@@ -368,8 +368,8 @@ def make_gp_hetero(
 
     Defaults: the paper's model and acquisition (Guzman et al.'s noise model, SE kernel,
     UCB with ``delta = 3``) with :func:`make_gp_homo`'s search budgets; ``svi_steps`` and
-    ``svi_learning_rate`` were checked on the heteroscedastic Branin
-    (``benchmarks/optimisers.py``), never on the sweep's Figure 3.
+    ``svi_learning_rate`` are as first written (commit ``6fba0f2``) and were not tuned;
+    none was chosen on the sweep's Figure 3.
 
     Args:
         dim: search-space dimension ``d``.
