@@ -1,0 +1,210 @@
+"""What :func:`amppi.tune` returns: the best points, the history and the tuned controller."""
+
+from __future__ import annotations
+
+import math
+import types
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from amppi.control import Controller, MPPIInfo, MPPIParams, MPPIState
+from amppi.distributions import GammaParams
+from amppi.envs.base import Task
+from amppi.loop import (
+    EvalConfig,
+    RunResult,
+    make_controller,
+)
+
+__all__ = ["TuneResult", "TunedController", "TunedPoint", "best_point"]
+
+
+class TunedController(NamedTuple):
+    """MPPI for a task with the tuned phi and psi, ready to drive the system.
+
+    Attributes:
+        controller: :func:`amppi.loop.make_controller`'s MPPI for the task
+            (``init(key)``, ``step(key, cstate, state, params, psi)``).
+        params: phi, the tuned ``MPPIParams``: ``()`` temperature and noise std.
+        psi: the tuned ``GammaParams``: ``(P,)`` mean and std of theta's Gamma.
+
+    Example:
+        >>> tuned = result.controller()
+        >>> step = jax.jit(tuned.step)
+        >>> cstate = tuned.init(jax.random.key(0))
+        >>> action, cstate, info = step(jax.random.key(1), cstate, state)  # action: (A,)
+    """
+
+    controller: Controller
+    params: MPPIParams
+    psi: GammaParams
+
+    def init(self, key: Array) -> MPPIState:
+        """The controller's first state: a ``(T, A)`` plan of zero actions (clipped)."""
+        return self.controller.init(key)
+
+    def step(
+        self, key: Array, cstate: MPPIState, state: Any
+    ) -> tuple[Float[Array, " A"], MPPIState, MPPIInfo]:
+        """One control step from the observed ``state``: ``(action (A,), cstate, info)``."""
+        return self.controller.step(key, cstate, state, self.params, self.psi)
+
+
+@dataclass(frozen=True)
+class TunedPoint:
+    """The best candidate one method found, over all its seeds and iterations.
+
+    Attributes:
+        method: the method's name.
+        g: its objective value, the mean over ``n_e`` episodes of the cumulative
+            reward (NaN when every evaluation failed).
+        g_std: the std of those episode returns.
+        seed, iteration: where it was found.
+        x: ``(d,)`` the point in the unit cube.
+        phi: ``{"temperature", "noise_std"}`` as floats.
+        psi: ``{"<theta>_mean", "<theta>_std", ...}`` per uncertain parameter, as floats.
+
+    Example:
+        >>> best = result.best["bore-mlp"]
+        >>> best.phi["temperature"], best.psi["length_mean"]
+    """
+
+    method: str
+    g: float
+    g_std: float
+    seed: int
+    iteration: int
+    x: np.ndarray
+    phi: Mapping[str, float]
+    psi: Mapping[str, float]
+
+
+@dataclass(frozen=True, eq=False)
+class TuneResult:
+    """What :func:`tune` found: the best (phi, psi) per method, the history, the controller.
+
+    Attributes:
+        task: the task tuned (its ranges, true theta and Table 1 sizes).
+        methods: the ``methods`` names, in the order of the history's first axis.
+        seeds: the ``seeds`` seeds, in the order of its second axis.
+        config: the evaluation sizes used (K, T, n_e, n_s; none left ``None``).
+        history: a :class:`~amppi.loop.RunResult` of NumPy arrays, ``(methods, seeds,
+            iterations, ...)``: ``x`` ``(..., d)`` the unit-cube candidates, ``g`` and
+            ``g_std`` the objective and the std of its episode returns,
+            ``nonfinite_rollouts`` and ``kept_plan_steps`` MPPI's diagnostics.
+        best: method name -> its :class:`TunedPoint`.
+        compile_s: seconds spent compiling in this call (0 when cached).
+        run_s: seconds spent running the compiled chunks.
+
+    Example:
+        >>> result = amppi.tune("pendulum", "random", iterations=10)
+        >>> result.history.g.shape   # (methods, seeds, iterations)
+        (1, 1, 10)
+        >>> dict(result.best["random"].phi)
+        {'temperature': ..., 'noise_std': ...}
+    """
+
+    task: Task
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    config: EvalConfig
+    history: RunResult
+    best: Mapping[str, TunedPoint]
+    compile_s: float
+    run_s: float
+
+    @property
+    def best_method(self) -> str:
+        """The method whose best g is highest (the first where none is finite)."""
+        values = [self.best[m].g for m in self.methods]
+        return self.methods[int(np.argmax(np.nan_to_num(values, nan=-np.inf)))]
+
+    def best_so_far(self) -> np.ndarray:
+        """``(methods, seeds, iterations)`` the running maximum of finite g (Figure 3's curve);
+        ``-inf`` before the first finite value."""
+        finite = np.where(np.isfinite(self.history.g), self.history.g, -np.inf)
+        return np.maximum.accumulate(finite, axis=-1)
+
+    def controller(
+        self,
+        method: str | None = None,
+        num_samples: int | None = None,
+        horizon: int | None = None,
+        **options: Any,
+    ) -> TunedController:
+        """MPPI with ``method``'s best (phi, psi), for :meth:`TunedController.step`.
+
+        Args:
+            method: one of :attr:`methods`; ``None`` takes :attr:`best_method`.
+            num_samples, horizon: K and T; default those it was tuned with (the tuned
+                temperature and noise depend on them).
+            **options: further :class:`~amppi.control.MPPIConfig` fields.
+
+        Raises:
+            ValueError: an unknown ``method``, or one whose every evaluation failed.
+
+        Example:
+            >>> tuned = result.controller("bore-mlp")
+            >>> tuned.params.temperature, tuned.psi.mean  # (), (P,)
+        """
+        method = self.best_method if method is None else method
+        if method not in self.best:
+            raise ValueError(f"method {method!r} was not tuned; tuned: {', '.join(self.methods)}")
+        point = self.best[method]
+        if not math.isfinite(point.g):
+            raise ValueError(f"method {method!r}: every evaluation failed, nothing to build")
+        params, psi = self.task.decode(jnp.asarray(point.x))
+        controller = make_controller(
+            self.task,
+            num_samples or self.config.num_samples,
+            horizon or self.config.horizon,
+            **options,
+        )
+        return TunedController(controller, params, psi)
+
+    def summary(self) -> str:
+        """One line per method: its best g (and episode std), phi and psi by name."""
+        lines = [
+            f"{self.task.name}: {len(self.seeds)} seed(s) x {self.history.g.shape[-1]} "
+            f"iterations, K={self.config.num_samples}, T={self.config.horizon}, "
+            f"n_e={self.config.num_episodes}, n_s={self.config.episode_length}"
+        ]
+        for method in self.methods:
+            point = self.best[method]
+            named = ", ".join(f"{k}={v:.4g}" for k, v in {**point.phi, **point.psi}.items())
+            lines.append(
+                f"  {method:>16}: best g = {point.g:.4g} (std {point.g_std:.3g}; seed "
+                f"{point.seed}, iteration {point.iteration}) at {named}"
+            )
+        return "\n".join(lines)
+
+
+def best_point(
+    task: Task, name: str, history: RunResult, seeds: tuple[int, ...], m: int
+) -> TunedPoint:
+    """The best finite g of method ``m`` over its seeds and iterations, decoded by name."""
+    g = history.g[m]
+    finite = np.isfinite(g)
+    if not finite.any():
+        nan = float("nan")
+        x = np.full(history.x.shape[-1], nan)
+        return TunedPoint(name, nan, nan, seeds[0], 0, x, {}, {})
+    s, t = np.unravel_index(np.argmax(np.where(finite, g, -np.inf)), g.shape)
+    x = np.asarray(history.x[m, s, t])
+    named = task.named_values(jnp.asarray(x))
+    phi, psi = ({k: float(v) for k, v in named[c].items()} for c in ("phi", "psi"))
+    return TunedPoint(
+        method=name,
+        g=float(g[s, t]),
+        g_std=float(history.g_std[m, s, t]),
+        seed=seeds[int(s)],
+        iteration=int(t),
+        x=x,
+        phi=types.MappingProxyType(phi),
+        psi=types.MappingProxyType(psi),
+    )
