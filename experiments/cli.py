@@ -77,14 +77,18 @@ def _check_run(config: SweepConfig) -> None:
         )
 
 
+def _check_chosen(flag: str, entries, chosen: tuple[str, ...], among: str) -> None:
+    """Every ``flag NAME.KEY=VALUE`` entry names one of the ``chosen`` (``among``) names."""
+    for name, key, _ in entries:
+        if name not in chosen:
+            raise ValueError(
+                f"{flag} {name}.{key}: {name!r} is not among {among} ({', '.join(chosen)})"
+            )
+
+
 def _check_system_options(config: SweepConfig) -> None:
     """Every ``--system-option`` names a chosen system and builds (e.g. a known solver)."""
-    for system, key, _ in config.system_options:
-        if system not in config.systems:
-            raise ValueError(
-                f"--system-option {system}.{key}: {system!r} is not among --systems "
-                f"({', '.join(config.systems)})"
-            )
+    _check_chosen("--system-option", config.system_options, config.systems, "--systems")
     for system in config.systems:
         options = config.system_options_for(system)
         if options:
@@ -97,12 +101,8 @@ def _check_system_options(config: SweepConfig) -> None:
 
 def _check_design(config: SweepConfig) -> None:
     """The ``--set`` options' methods, and the shared initial design."""
+    _check_chosen("--set", config.options, config.methods, "--methods")
     for method, key, _ in config.options:
-        if method not in config.methods:
-            raise ValueError(
-                f"--set {method}.{key}: {method!r} is not among --methods "
-                f"({', '.join(config.methods)})"
-            )
         if key == "num_initial" and config.num_initial > 0:
             raise ValueError(
                 f"--set {method}.num_initial: the initial design is shared by every "
