@@ -4,9 +4,10 @@
 # Writes results/${RUN:-SYSTEM} (resumable: carry it back and rerun the same command),
 # $OUT/SYSTEM.log and $OUT/SYSTEM.tgz (that results folder). With CODE, the sweep runs the
 # code of that commit from .snap/CODE (CODE: the 12-digit hash benchmarks/pin_code.sh
-# prints; carry .snap/CODE). The compiled programs persist in .jax_cache_gpu (JAX's cache,
-# keyed by program and device): it comes back as $OUT/jax_cache.tgz when under 15 MiB;
-# unpack it here and carry .jax_cache_gpu to skip the next call's compiles on that GPU.
+# prints; carry .snap/CODE). The compiled programs persist in .jax_cache_gpu/SYSTEM (JAX's
+# cache, keyed by program and device): it comes back as $OUT/jax_cache.tgz when under
+# 15 MiB; unpack it here and carry .jax_cache_gpu to skip the next call's compiles on a GPU
+# of the same kind (FetchReach's take about 260 s a process).
 # Expects benchmarks/device_setup.sh to have been sourced.
 set -u
 system=$1 limit=$2
@@ -18,7 +19,7 @@ if [ -n "${CODE:-}" ]; then
   code=$repo/.snap/$CODE
   [ -d "$code/amppi" ] || { echo "no pinned code at .snap/$CODE: run benchmarks/pin_code.sh here"; exit 2; }
 fi
-export JAX_CACHE_DIR=${JAX_CACHE_DIR:-$repo/.jax_cache_gpu}
+export JAX_CACHE_DIR=${JAX_CACHE_DIR:-$repo/.jax_cache_gpu/$system}
 start=$(date +%s)
 (cd "$code" && PYTHONPATH=$code:${PYTHONPATH:-} timeout "$limit" python -m experiments.sweep \
   --systems "$system" --out "$repo/$run" "$@") \
@@ -27,5 +28,5 @@ start=$(date +%s)
 echo "$system sweep: rc=${PIPESTATUS[0]} wall $(( $(date +%s) - start )) s" | tee -a "$OUT/$system.log"
 [ -d "$run" ] && tar czf "$OUT/$system.tgz" "$run"
 if [ -d "$JAX_CACHE_DIR" ] && [ "$(du -sm "$JAX_CACHE_DIR" | cut -f1)" -lt 15 ]; then
-  tar czf "$OUT/jax_cache.tgz" -C "$(dirname "$JAX_CACHE_DIR")" "$(basename "$JAX_CACHE_DIR")"
+  tar czf "$OUT/jax_cache.tgz" -C "$repo" "$(realpath --relative-to="$repo" "$JAX_CACHE_DIR")"
 fi
