@@ -359,8 +359,8 @@ def make_chunked_run(
                 opt.tell(s, x, gm)
                 for opt, (x, s), gm in zip(optimisers, asked, evaluated.g, strict=True)
             )
-            if on_iteration is not None:
-                jax.debug.callback(on_iteration, t)
+            if on_iteration is not None:  # g as an operand: XLA may not call it before g
+                jax.debug.callback(lambda t, _: on_iteration(t), t, evaluated.g)
             return carry._replace(states=states, iteration=t + 1), evaluated
 
         carry, history = jax.lax.scan(iteration, carry, None, length=n)
@@ -397,7 +397,11 @@ def make_run(
         iterations: n, the number of evaluations per optimiser.
         config: evaluation sizes (defaults: the task's).
         on_iteration: optional host callback given the iteration index after each
-            iteration (progress bars, timestamps); it is a ``jax.debug.callback``.
+            iteration (progress bars, timestamps); it is a ``jax.debug.callback``
+            that takes the iteration's g as an operand, so that XLA, which orders
+            side effects only by data, calls it once g is computed (with ``t`` alone
+            it may run at the iteration's start: the sweep's ``elapsed_s`` before
+            this change, and in ``results/paper/``, can be an iteration early).
             The initial design's iterations do not call it.
         num_initial, initial_design: one initial design per seed for every method
             (see :func:`make_chunked_run`); ``0``: none, each optimiser starts alone.

@@ -1,5 +1,6 @@
 import chex
 import jax
+import jax.extend.core
 import jax.numpy as jnp
 import numpy as np
 
@@ -129,3 +130,33 @@ def test_a_recorded_trajectory_is_the_evaluated_episode():
     trajectory = make_trajectory(task, config)(jax.random.split(key, 2)[1], params, psi)
     assert trajectory.states.shape == (5, 2) and trajectory.actions.shape == (5, 1)
     np.testing.assert_allclose(trajectory.rewards.sum(), metrics.returns[1], rtol=1e-6)
+
+
+def test_the_progress_callback_waits_for_the_iteration_s_evaluation():
+    """XLA orders a callback only by its operands: it must take the evaluated g."""
+    task = make("pendulum")
+    config = EvalConfig(num_samples=4, horizon=2, num_episodes=1, episode_length=2)
+    optimisers = [registry.make("random", 4, 2), registry.make("random", 4, 2)]
+    chunks = make_chunked_run(task, optimisers, [0, 1], 2, config, on_iteration=lambda t: None)
+    carry, _ = chunks.init(jax.random.key(0))
+    jaxpr = jax.make_jaxpr(lambda c: chunks.advance(c, 2))(carry)
+    (scan,) = [e for e in jaxpr.eqns if e.primitive.name == "scan"]
+    body = scan.params["jaxpr"].jaxpr
+    (callback,) = [e for e in body.eqns if e.primitive.name == "debug_callback"]
+    made_by = {v: e for e in body.eqns for v in e.outvars}
+
+    def ancestors(var, seen):
+        eqn = made_by.get(var)
+        if eqn is None or id(eqn) in seen:
+            return seen
+        seen.add(id(eqn))
+        for v in eqn.invars:
+            if not isinstance(v, jax.extend.core.Literal):
+                ancestors(v, seen)
+        return seen
+
+    upstream = set()
+    for v in callback.invars:
+        upstream |= ancestors(v, set())
+    rollouts = [e for e in body.eqns if e.primitive.name in ("scan", "while") and id(e) in upstream]
+    assert rollouts, "the callback does not depend on the episodes' scan"
