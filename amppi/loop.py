@@ -284,6 +284,30 @@ def make_chunked_run(
       first if none is finite) is told, as iteration 0; every method starts from that
       single worst point and asks from iteration 1. The other points' evaluations are
       spent only to find it and are not part of the history.
+
+    Args:
+        task: the system and its Table 1 settings.
+        optimisers: the ``methods`` optimisers over ``[0, 1]^d``, ``d = task.space.ndim``.
+        method_ids: ``methods`` stable integers naming each optimiser's random stream.
+        iterations: n, the number of evaluations per optimiser.
+        config: evaluation sizes (defaults: the task's).
+        on_iteration: optional host callback given the iteration index after each
+            iteration (progress bars, timestamps); it is a ``jax.debug.callback``
+            that takes the iteration's g as an operand, so that XLA, which orders
+            side effects only by data, calls it once g is computed (a callback of
+            ``t`` alone may run at the iteration's start).
+            The initial design's iterations do not call it.
+        num_initial, initial_design: one initial design per seed for every method
+            (above); ``0``: none, each optimiser starts alone.
+
+    Returns:
+        The :class:`ChunkedRun`: ``init(key) -> (carry, design history)`` and
+        ``advance(carry, n) -> (carry, history of n iterations)``, histories
+        ``(methods, iterations, ...)``.
+
+    Raises:
+        ValueError: optimisers and ids differ in number, a bad ``iterations``, or an
+            initial design longer than the run.
     """
     if len(optimisers) != len(method_ids) or not optimisers:
         raise ValueError(
@@ -369,16 +393,7 @@ def make_chunked_run(
     return ChunkedRun(init, advance, told_count, iterations)
 
 
-def make_run(
-    task: Task,
-    optimisers: Sequence[Optimiser],
-    method_ids: Sequence[int],
-    iterations: int,
-    config: EvalConfig = EvalConfig(),
-    on_iteration: Callable[[Array], None] | None = None,
-    num_initial: int = 0,
-    initial_design: str = "uniform",
-) -> Callable[[Array], RunResult]:
+def make_run(*args, **kwargs) -> Callable[[Array], RunResult]:
     """Build ``run(key) -> RunResult``: the outer loop of Algorithm 3 as one ``lax.scan``.
 
     Each iteration, every optimiser asks for a candidate, the ``methods`` candidates are
@@ -390,25 +405,9 @@ def make_run(
     ``run`` is :func:`make_chunked_run`'s ``init`` and one ``advance`` over every
     iteration; a long run goes chunk by chunk through that pair instead.
 
-    Args:
-        task: the system and its Table 1 settings.
-        optimisers: the ``methods`` optimisers over ``[0, 1]^d``, ``d = task.space.ndim``.
-        method_ids: ``methods`` stable integers naming each optimiser's random stream.
-        iterations: n, the number of evaluations per optimiser.
-        config: evaluation sizes (defaults: the task's).
-        on_iteration: optional host callback given the iteration index after each
-            iteration (progress bars, timestamps); it is a ``jax.debug.callback``
-            that takes the iteration's g as an operand, so that XLA, which orders
-            side effects only by data, calls it once g is computed (with ``t`` alone
-            it may run at the iteration's start: the sweep's ``elapsed_s`` before
-            this change, and in ``results/paper/``, can be an iteration early).
-            The initial design's iterations do not call it.
-        num_initial, initial_design: one initial design per seed for every method
-            (see :func:`make_chunked_run`); ``0``: none, each optimiser starts alone.
+    Takes :func:`make_chunked_run`'s arguments.
     """
-    chunks = make_chunked_run(
-        task, optimisers, method_ids, iterations, config, on_iteration, num_initial, initial_design
-    )
+    chunks = make_chunked_run(*args, **kwargs)
 
     def run(key: Array) -> RunResult:
         carry, design = chunks.init(key)

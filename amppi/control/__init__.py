@@ -1,27 +1,9 @@
-"""Sampling-based model predictive control."""
+"""Sampling-based model predictive control: :mod:`~amppi.control.mppi` (the pure
+controller) and :mod:`~amppi.control.realtime` (one compiled step on host arrays)."""
 
-from amppi.control.mppi import (
-    Controller,
-    MPPIConfig,
-    MPPIInfo,
-    MPPIParams,
-    MPPIState,
-    mppi,
-    mppi_weights,
-    rollout_cost,
-)
-from amppi.control.realtime import RealtimeCarry, RealtimeController, realtime
+from amppi.control import mppi as _mppi
+from amppi.control import realtime as _realtime
+from amppi.control.mppi import *  # noqa: F403
+from amppi.control.realtime import *  # noqa: F403
 
-__all__ = [
-    "Controller",
-    "MPPIConfig",
-    "MPPIInfo",
-    "MPPIParams",
-    "MPPIState",
-    "RealtimeCarry",
-    "RealtimeController",
-    "mppi",
-    "mppi_weights",
-    "realtime",
-    "rollout_cost",
-]
+__all__ = [*_mppi.__all__, *_realtime.__all__]

@@ -118,3 +118,38 @@ def test_reset_step_reward_are_finite_and_theta_is_traced(name: str) -> None:
         chex.assert_trees_all_equal_shapes_and_dtypes(state, after)  # step keeps the state's form
         chex.assert_tree_all_finite((state, reward, after))
     assert reset._cache_size() == 1  # a new theta did not recompile reset
+
+
+TABLE_1 = {  # (T, K, episode steps, n_e), true theta, temperature and noise ranges, psi's ranges
+    "pendulum": ((10, 10, 200, 10), (1.0,), None, None, None),
+    "half_cheetah": (
+        (15, 10, 200, 10), (1.0,), (0.01, 1.0), (0.05, 2.0), (((0.2, 2.0),), ((0.001, 0.1),)),
+    ),
+    "fetch_reach": (
+        (12, 3, 200, 10), (1.0,), (0.01, 0.03), (0.001, 0.5), (((1.0, 50.0),), ((0.001, 0.6),)),
+    ),
+    "panda_reach": ((150, 20, 480, 10), (0.3, 0.1, 0.6), (0.01, 2.0), None, None),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(TABLE_1))
+def test_task_settings_match_table_1(name):
+    """None: a range Table 1 does not give (checked by the layout test above instead)."""
+    sizes, true_theta, temperature, noise_std, psi_ranges = TABLE_1[name]
+    task = envs.make(name)
+    assert (task.horizon, task.num_samples, task.episode_length, task.num_episodes) == sizes
+    assert task.true_theta == true_theta
+    if temperature is not None:
+        assert task.temperature_range == temperature
+    if noise_std is not None:
+        assert task.noise_std_range == noise_std
+    if psi_ranges is not None:
+        assert (task.theta_mean_ranges, task.theta_std_ranges) == psi_ranges
+    if name == "panda_reach":  # sigma_eps is fixed at 1, not tuned
+        assert task.noise_std_range is None and task.noise_std == 1.0
+    assert envs.make(name, num_episodes=1).num_episodes == 1
+
+
+def test_an_unknown_system_is_refused_with_the_valid_names():
+    with pytest.raises(ValueError, match="unknown system 'pendulm'; valid names: pendulum"):
+        envs.make("pendulm")

@@ -129,16 +129,6 @@ def test_disabling_contacts_moves_the_grip_under_a_millimetre():
     assert np.max(np.abs(grip - ref_grip)) < 1e-3
 
 
-def test_task_metadata_matches_table_1():
-    task = make("fetch_reach")
-    sizes = (task.horizon, task.num_samples, task.episode_length, task.num_episodes)
-    assert sizes == (12, 3, 200, 10)
-    assert task.true_theta == (1.0,)
-    assert (task.temperature_range, task.noise_std_range) == ((0.01, 0.03), (0.001, 0.5))
-    assert (task.theta_mean_ranges, task.theta_std_ranges) == (((1.0, 50.0),), ((0.001, 0.6),))
-    assert (task.action_low, task.action_high) == ((-1.0,) * 3, (1.0,) * 3)
-
-
 def test_start_and_goal(env, start):
     model = gym_model()
     data = fetch_reach.initial_data(model)

@@ -74,17 +74,6 @@ def test_matches_c_mujoco_for_50_steps_at_two_mass_scales(solver):
         np.testing.assert_allclose(rewards[i], ref_reward, atol=1e-6)
 
 
-def test_task_metadata_matches_table_1():
-    task = make("half_cheetah")
-    sizes = (task.horizon, task.num_samples, task.episode_length, task.num_episodes)
-    assert sizes == (15, 10, 200, 10)
-    assert task.true_theta == (1.0,)
-    assert (task.temperature_range, task.noise_std_range) == ((0.01, 1.0), (0.05, 2.0))
-    assert (task.theta_mean_ranges, task.theta_std_ranges) == (((0.2, 2.0),), ((0.001, 0.1),))
-    assert task.space.names == ("temperature", "noise_std", "mass_scale_mean", "mass_scale_std")
-    assert make("half_cheetah", num_episodes=1).num_episodes == 1
-
-
 def test_mass_scale_recomputes_invweights_like_mj_setconst():
     model = half_cheetah.load_model()
     with jax.enable_x64(True):

@@ -215,29 +215,6 @@ def test_mppi_reaches_the_target_without_touching_the_box(reach):
     assert float(gap.min()) > 0.0
 
 
-def test_task_metadata_matches_table_1():
-    task = make("panda_reach")
-    assert (task.horizon, task.num_samples, task.episode_length, task.num_episodes) == (
-        150,
-        20,
-        480,
-        10,
-    )
-    assert task.true_theta == (0.3, 0.1, 0.6)
-    assert task.noise_std_range is None and task.noise_std == 1.0
-    assert task.temperature_range == (0.01, 2.0)
-    assert task.space.names == (
-        "temperature",
-        "box_x_mean",
-        "box_y_mean",
-        "box_z_mean",
-        "box_x_std",
-        "box_y_std",
-        "box_z_std",
-    )
-    assert make("panda_reach", num_episodes=1).num_episodes == 1
-
-
 def test_config_validation():
     with pytest.raises(ValueError, match="start_qpos needs 7 angles"):
         PandaReachConfig(start_qpos=(0.0,) * 6)

@@ -38,21 +38,6 @@ def test_gym_parity_on_random_states_and_actions():
             )
 
 
-def test_task_metadata_matches_table_1():
-    task = make("pendulum")
-    assert (task.horizon, task.num_samples, task.episode_length, task.num_episodes) == (
-        10,
-        10,
-        200,
-        10,
-    )
-    assert task.true_theta == (1.0,)
-    assert task.space.names == ("temperature", "noise_std", "length_mean", "length_std")
-    assert make("pendulum", num_episodes=1).num_episodes == 1
-    with pytest.raises(ValueError, match="unknown system 'pendulm'; valid names: pendulum"):
-        make("pendulm")
-
-
 @pytest.fixture(scope="module")
 def swing_up():
     """Mean cumulative reward over 5 seeds from hanging down: K=1000, T=15, 200 steps."""
