@@ -22,6 +22,7 @@ from amppi.control import Controller, MPPIConfig, MPPIParams, mppi
 from amppi.distributions import GammaParams
 from amppi.envs.base import Task
 from amppi.optim.base import Optimiser
+from amppi.optim.batch import ask_batch, tell_batch
 
 __all__ = [
     "ChunkedRun",
@@ -33,6 +34,7 @@ __all__ = [
     "INITIAL_DESIGNS",
     "concatenate",
     "design_size",
+    "evaluations",
     "make_chunked_run",
     "make_controller",
     "make_evaluate",
@@ -216,7 +218,8 @@ class ChunkedRun(NamedTuple):
             where there is an initial design, its ``design_size`` evaluations told to
             every optimiser; ``history`` holds those iterations, ``(methods, design_size, ...)``.
         advance: ``advance(carry, n) -> (carry, history)``: the next ``n`` (static)
-            lock-step iterations as one ``lax.scan``; ``history`` is ``(methods, n, ...)``.
+            lock-step iterations as one ``lax.scan``; ``history`` is ``(methods, n q,
+            ...)``, one row per evaluation (``q`` = the run's ``batch``).
         design_size: the iterations ``init`` covers (the same rows for every method).
         iterations: the run's total, ``design_size`` + the iterations left to ``advance``.
     """
@@ -247,6 +250,14 @@ def design_size(num_initial: int, initial_design: str = "uniform") -> int:
     return min(num_initial, 1) if initial_design == "worst" else num_initial
 
 
+def evaluations(iterations: int, design: int, batch: int = 1) -> int:
+    """Evaluations per method of a run: the ``design`` rows, then ``batch`` per iteration.
+
+    The optimisers' ``budget`` (their buffers' capacity) for :func:`make_chunked_run`.
+    """
+    return design + (iterations - design) * batch
+
+
 def concatenate(histories: Sequence[RunResult], axis: int = 1) -> RunResult:
     """Join the histories of consecutive chunks along the iteration ``axis``."""
     return jax.tree.map(lambda *parts: jnp.concatenate(parts, axis=axis), *histories)
@@ -261,6 +272,7 @@ def make_chunked_run(
     on_iteration: Callable[[Array], None] | None = None,
     num_initial: int = 0,
     initial_design: str = "uniform",
+    batch: int = 1,
 ) -> ChunkedRun:
     """Build the outer loop of Algorithm 3 as ``init`` and ``advance`` (see :func:`make_run`).
 
@@ -299,6 +311,13 @@ def make_chunked_run(
             The initial design's iterations do not call it.
         num_initial, initial_design: one initial design per seed for every method
             (above); ``0``: none, each optimiser starts alone.
+        batch: ``q``, the candidates each method asks per iteration after the design
+            (:func:`amppi.optim.batch.ask_batch`), all ``methods x q`` evaluated in one
+            batched call; candidate ``j`` of iteration ``t`` is evaluated with
+            ``fold_in(fold_in(eval_key, t), j)``, the same for every method. ``1`` is
+            Algorithm 3, bit for bit. A history row is one evaluation, so ``advance(·,
+            n)`` returns ``n q`` rows; build the optimisers with :func:`evaluations`
+            as their budget.
 
     Returns:
         The :class:`ChunkedRun`: ``init(key) -> (carry, design history)`` and
@@ -316,6 +335,8 @@ def make_chunked_run(
         )
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
         raise ValueError(f"iterations must be an int >= 0, got {iterations!r}")
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ValueError(f"batch must be an int >= 1, got {batch!r}")
     told_count = design_size(num_initial, initial_design)
     if told_count > iterations:
         raise ValueError(
@@ -372,23 +393,29 @@ def make_chunked_run(
         def iteration(carry: RunCarry, _):
             t = carry.iteration
             asked = [
-                opt.ask(jax.random.fold_in(carry.ask_keys[m], t), s)
+                ask_batch(opt, jax.random.fold_in(carry.ask_keys[m], t), s, batch)
                 for m, (opt, s) in enumerate(zip(optimisers, carry.states, strict=True))
             ]
-            xs = jnp.stack([x for x, _ in asked])
-            evaluated = jax.vmap(evaluate_unit, in_axes=(None, 0))(
-                jax.random.fold_in(carry.eval_key, t), xs
-            )
+            xs = jnp.stack([x for x, _ in asked])  # (methods, q, d)
+            round_key = jax.random.fold_in(carry.eval_key, t)
+            if batch == 1:
+                evaluated = jax.vmap(evaluate_unit, in_axes=(None, 0))(round_key, xs[:, 0])
+                evaluated = jax.tree.map(lambda a: a[:, None], evaluated)
+            else:
+                keys = jax.vmap(lambda j: jax.random.fold_in(round_key, j))(jnp.arange(batch))
+                per_method = jax.vmap(evaluate_unit)  # over the q candidates and their keys
+                evaluated = jax.vmap(per_method, in_axes=(None, 0))(keys, xs)
             states = tuple(
-                opt.tell(s, x, gm)
+                tell_batch(opt, s, x, gm)
                 for opt, (x, s), gm in zip(optimisers, asked, evaluated.g, strict=True)
             )
             if on_iteration is not None:  # g as an operand: XLA may not call it before g
                 jax.debug.callback(lambda t, _: on_iteration(t), t, evaluated.g)
             return carry._replace(states=states, iteration=t + 1), evaluated
 
-        carry, history = jax.lax.scan(iteration, carry, None, length=n)
-        return carry, jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # -> (methods, n)
+        carry, history = jax.lax.scan(iteration, carry, None, length=n)  # (n, methods, q)
+        rows = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # (methods, n, q)
+        return carry, jax.tree.map(lambda a: a.reshape(a.shape[0], n * batch, *a.shape[3:]), rows)
 
     return ChunkedRun(init, advance, told_count, iterations)
 

@@ -3,6 +3,7 @@ import jax
 import jax.extend.core
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
@@ -10,6 +11,7 @@ from amppi.envs import make
 from amppi.loop import (
     EvalConfig,
     concatenate,
+    evaluations,
     make_chunked_run,
     make_evaluate,
     make_run,
@@ -160,3 +162,26 @@ def test_the_progress_callback_waits_for_the_iteration_s_evaluation():
         upstream |= ancestors(v, set())
     rollouts = [e for e in body.eqns if e.primitive.name in ("scan", "while") and id(e) in upstream]
     assert rollouts, "the callback does not depend on the episodes' scan"
+
+
+def test_a_batch_of_q_evaluates_q_distinct_candidates_per_method_in_one_call():
+    """q = 3: rows are evaluations (design, then 3 per iteration); every method's
+    optimiser is told every row; candidate j of iteration t shares its key across methods."""
+    task = make("pendulum")
+    config = EvalConfig(num_samples=4, horizon=2, num_episodes=1, episode_length=3)
+    budget = evaluations(4, 2, batch=3)
+    assert budget == 8
+    names = ["random", "bore-mlp"]
+    optimisers = [registry.make(n, 4, budget, num_initial=2) for n in names]
+    chunks = make_chunked_run(task, optimisers, [0, 1], 4, config, num_initial=2, batch=3)
+    carry, design = jax.jit(chunks.init)(jax.random.key(0))
+    carry, rows = jax.jit(lambda c: chunks.advance(c, 2))(carry)
+    assert design.g.shape == (2, 2) and rows.g.shape == (2, 6) and rows.x.shape == (2, 6, 4)
+    assert int(carry.iteration) == 4
+    assert [int(s.count) for s in carry.states] == [8, 8]  # design 2 + 2 x 3, nothing lost
+    np.testing.assert_array_equal(carry.states[0].x[2:], rows.x[0])
+    x = np.asarray(rows.x)
+    assert len({tuple(p) for p in x.reshape(-1, 4).round(6)}) == 12  # distinct candidates
+    assert np.all(np.isfinite(np.asarray(rows.g)))
+    with pytest.raises(ValueError, match="batch must be an int >= 1, got 0"):
+        make_chunked_run(task, optimisers, [0, 1], 4, config, batch=0)

@@ -62,11 +62,17 @@ OptState = Any
 
 
 class Optimiser(NamedTuple):
-    """Pure functions ``init(key)``, ``ask(key, state)`` and ``tell(state, x, g)``."""
+    """Pure functions ``init(key)``, ``ask(key, state)`` and ``tell(state, x, g)``.
+
+    ``ask_batch(key, state, q) -> ((q, d) points, state)``, optional, is how the
+    optimiser proposes ``q`` points at once (:mod:`amppi.optim.batch`; ``None``: ``q``
+    independent asks); call it through :func:`amppi.optim.batch.ask_batch`.
+    """
 
     init: Callable[[Array], OptState]
     ask: Callable[[Array, OptState], tuple[Float[Array, " d"], OptState]]
     tell: Callable[[OptState, Float[Array, " d"], Float[Array, ""]], OptState]
+    ask_batch: Callable[[Array, OptState, int], tuple[Float[Array, "q d"], OptState]] | None = None
 
 
 class Observations(NamedTuple):

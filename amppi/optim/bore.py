@@ -69,6 +69,7 @@ from amppi.optim.base import (
     uniform,
     valid_mask,
 )
+from amppi.optim.batch import constant_liar
 from amppi.optim.classifiers.forest import ForestConfig, fit_forest, forest_probability
 from amppi.optim.classifiers.mlp import MLPConfig, fit_mlp, mlp_logit
 
@@ -262,7 +263,8 @@ def make_bore(
             x = jnp.where(use_model & _near_duplicate(state, x, min_distance), random_point, x)
         return x, state
 
-    return observing(dim, budget, ask)
+    opt = observing(dim, budget, ask)
+    return opt._replace(ask_batch=constant_liar(opt))  # pending points labelled negative
 
 
 def _mlp_classifier(net: MLPConfig, search: GradientConfig) -> Classifier:

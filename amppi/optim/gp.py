@@ -38,6 +38,7 @@ from amppi.optim.base import (
     uniform,
     valid_mask,
 )
+from amppi.optim.batch import constant_liar
 from amppi.optim.gp_model import (
     HYPER_PRIORS,
     KERNELS,
@@ -237,7 +238,8 @@ def _make_gp(
     def tell(state: GPState, x: Float[Array, " d"], g: Float[Array, ""]) -> GPState:
         return state._replace(obs=record(state.obs, x, g))
 
-    return Optimiser(init, ask, tell)
+    opt = Optimiser(init, ask, tell)  # a batch: pending points told the worst g (refitted)
+    return opt._replace(ask_batch=constant_liar(opt, lambda state: state.obs))
 
 
 def _homoscedastic_posterior(

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from amppi.optim.base import Optimiser, OptState
+from amppi.optim.batch import ask_batch, tell_batch
 from amppi.spaces import Box
 
 __all__ = [
@@ -127,30 +128,40 @@ def make_scan_run(
     opt: Optimiser,
     g: Callable[[Array, Float[Array, " d"]], Float[Array, ""]],
     budget: int,
+    batch: int = 1,
 ) -> Callable[[Array], tuple[Float[Array, "budget d"], Float[Array, " budget"]]]:
     """A whole optimisation run as one ``lax.scan`` of ask, evaluate, tell.
 
     Args:
-        opt: the optimiser (maximising ``g``).
+        opt: the optimiser (maximising ``g``), built with this ``budget``.
         g: objective ``g(key, x)`` of a unit-cube point, e.g. from :func:`objective`.
-        budget: number of evaluations.
+        budget: number of evaluations, a multiple of ``batch``.
+        batch: ``q`` points per iteration (:func:`amppi.optim.batch.ask_batch`), each
+            evaluated with its own key; ``1``: one ask per evaluation, as before.
 
     Returns:
         ``run(key) -> (xs, ys)``: the ``(budget, d)`` asked points and ``(budget,)``
         observed values, in order; jit it, and ``vmap`` it over keys for several seeds.
     """
+    if budget % batch:
+        raise ValueError(f"budget ({budget}) must be a multiple of batch ({batch})")
 
     def run(key: Array) -> tuple[Array, Array]:
         init_key, key = jax.random.split(key)
 
         def body(state: OptState, key: Array) -> tuple[OptState, tuple[Array, Array]]:
             ask_key, g_key = jax.random.split(key)
-            x, state = opt.ask(ask_key, state)
-            y = g(g_key, x)
-            return opt.tell(state, x, y), (x, y)
+            if batch == 1:
+                x, state = opt.ask(ask_key, state)
+                y = g(g_key, x)
+                return opt.tell(state, x, y), (x, y)
+            xs, state = ask_batch(opt, ask_key, state, batch)
+            ys = jax.vmap(g)(jax.random.split(g_key, batch), xs)
+            return tell_batch(opt, state, xs, ys), (xs, ys)
 
-        _, (xs, ys) = jax.lax.scan(body, opt.init(init_key), jax.random.split(key, budget))
-        return xs, ys
+        rounds = jax.random.split(key, budget // batch)
+        _, (xs, ys) = jax.lax.scan(body, opt.init(init_key), rounds)
+        return xs.reshape(budget, -1), ys.reshape(budget)
 
     return run
 

@@ -1,0 +1,109 @@
+"""q candidates per iteration on the synthetic problems (issue 19): regret by round and evaluation.
+
+Run from the repository root::
+
+    .venv/bin/python -m benchmarks.batch_asks --seeds 5 --iterations 16 --batches 1,4 \\
+        --out benchmarks/results/batch_asks.md
+
+Every method runs ``--iterations`` rounds of ``q`` asks (``amppi.optim.batch.ask_batch``:
+independent draws for random search, TPE and CMA-ES, the constant liar for BORE and
+GP-BO), each round's ``q`` points evaluated together, as one jitted ``lax.scan`` per seed
+(``amppi.optim.synthetic.make_scan_run``). For each ``q`` it reports the simple regret
+``f(x*) - f_min`` at the best observed point (mean and standard error over seeds):
+
+- at equal iterations: after all ``--iterations`` rounds (``iterations x q`` evaluations),
+  what a batched GPU evaluation buys when a round costs about as much as one evaluation;
+- at equal evaluations: after ``--iterations`` evaluations (``iterations / q`` rounds), what
+  the batch rule costs against asking one point at a time.
+
+The machine is printed first; the table goes to stdout and to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+from amppi import xla_flags  # noqa: E402
+
+xla_flags.configure()
+
+import jax  # noqa: E402
+
+from amppi.optim import make  # noqa: E402
+from amppi.optim.synthetic import (  # noqa: E402
+    BRANIN,
+    HARTMANN6,
+    Problem,
+    make_scan_run,
+    objective,
+    simple_regret,
+)
+from benchmarks.common import emit_table, machine  # noqa: E402
+
+PROBLEMS = {p.name: p for p in (BRANIN, HARTMANN6)}
+
+
+def regrets(method: str, problem: Problem, q: int, iterations: int, seeds: int):
+    """Per seed: regret after ``iterations`` rounds and after ``iterations`` evaluations.
+
+    Returns:
+        ``(at equal iterations, at equal evaluations, seconds of the first run)``.
+    """
+    budget = iterations * q
+    opt = make(method, problem.box.ndim, budget)
+    run = jax.jit(make_scan_run(opt, objective(problem), budget, batch=q))
+    by_rounds, by_evaluations, first_s = [], [], math.nan
+    for key in jax.random.split(jax.random.key(0), seeds):
+        start = time.perf_counter()
+        xs, ys = jax.block_until_ready(run(key))
+        first_s = time.perf_counter() - start if math.isnan(first_s) else first_s
+        by_rounds.append(float(simple_regret(problem, xs, ys)))
+        by_evaluations.append(float(simple_regret(problem, xs[:iterations], ys[:iterations])))
+    return by_rounds, by_evaluations, first_s
+
+
+def _mean_se(values: list[float]) -> str:
+    se = statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else math.nan
+    return f"{statistics.mean(values):.3f} ± {se:.3f}"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--methods", default="random,bore-mlp,bore-rf,gp-homo,tpe,cmaes")
+    parser.add_argument("--problems", default="branin,hartmann6")
+    parser.add_argument("--batches", default="1,4,16", help="the q values, comma-separated")
+    parser.add_argument("--iterations", type=int, default=16)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+    batches = [int(q) for q in args.batches.split(",")]
+    if any(q < 1 or args.iterations % q for q in batches):
+        parser.error(f"each q of --batches must be >= 1 and divide --iterations {args.iterations}")
+    print(machine(), flush=True)
+    lines = [
+        f"{args.seeds} seeds, {args.iterations} iterations; regret mean ± standard error",
+        "",
+        "| problem | method | q | at equal iterations (evaluations) | "
+        "at equal evaluations (iterations) | first run s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for problem in (PROBLEMS[p] for p in args.problems.split(",")):
+        for method in args.methods.split(","):
+            for q in batches:
+                rounds, evaluations, first_s = regrets(
+                    method, problem, q, args.iterations, args.seeds
+                )
+                lines.append(
+                    f"| {problem.name} | {method} | {q} | {_mean_se(rounds)} "
+                    f"({args.iterations * q}) | {_mean_se(evaluations)} "
+                    f"({args.iterations // q}) | {first_s:.1f} |"
+                )
+                print(lines[-1], flush=True)
+    emit_table(lines, args.out)
+
+
+if __name__ == "__main__":
+    main()
