@@ -42,6 +42,7 @@ from amppi.optim.synthetic import (  # noqa: E402
     simple_regret,
 )
 from benchmarks.common import emit_table, machine  # noqa: E402
+from benchmarks.optimisers import parse_method  # noqa: E402
 
 PROBLEMS = {p.name: p for p in (BRANIN, HARTMANN6)}
 
@@ -53,7 +54,8 @@ def regrets(method: str, problem: Problem, q: int, iterations: int, seeds: int):
         ``(at equal iterations, at equal evaluations, seconds of the first run)``.
     """
     budget = iterations * q
-    opt = make(method, problem.box.ndim, budget)
+    name, options = parse_method(method)
+    opt = make(name, problem.box.ndim, budget, **options)
     run = jax.jit(make_scan_run(opt, objective(problem), budget, batch=q))
     by_rounds, by_evaluations, first_s = [], [], math.nan
     for key in jax.random.split(jax.random.key(0), seeds):
@@ -65,6 +67,10 @@ def regrets(method: str, problem: Problem, q: int, iterations: int, seeds: int):
     return by_rounds, by_evaluations, first_s
 
 
+def _methods(text: str) -> list[str]:
+    return text.split(";") if ";" in text or ":" in text else text.split(",")
+
+
 def _mean_se(values: list[float]) -> str:
     se = statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else math.nan
     return f"{statistics.mean(values):.3f} ± {se:.3f}"
@@ -72,7 +78,13 @@ def _mean_se(values: list[float]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--methods", default="random,bore-mlp,bore-rf,gp-homo,tpe,cmaes")
+    parser.add_argument(
+        "--methods",
+        default="random,bore-mlp,bore-rf,gp-homo,tpe,cmaes",
+        help="registry names, each with options as NAME:KEY=VALUE[,KEY=VALUE...] "
+        "(e.g. bore-mlp:batch_rule=independent); separate methods with ';' when options "
+        "are given",
+    )
     parser.add_argument("--problems", default="branin,hartmann6")
     parser.add_argument("--batches", default="1,4,16", help="the q values, comma-separated")
     parser.add_argument("--iterations", type=int, default=16)
@@ -91,7 +103,7 @@ def main(argv: list[str] | None = None) -> None:
         "|---|---|---|---|---|---|",
     ]
     for problem in (PROBLEMS[p] for p in args.problems.split(",")):
-        for method in args.methods.split(","):
+        for method in _methods(args.methods):
             for q in batches:
                 rounds, evaluations, first_s = regrets(
                     method, problem, q, args.iterations, args.seeds

@@ -152,6 +152,9 @@ def labels(
     return mask & jnp.isfinite(g) & (g >= tau)
 
 
+BATCH_RULES = ("liar", "independent")
+
+
 def _check_bore_options(
     gamma_start: float,
     gamma_end: float,
@@ -199,6 +202,7 @@ def make_bore(
     num_incumbents: int = 4,
     min_distance: float = 0.0,
     random_rate: float = 0.0,
+    batch_rule: str = "liar",
 ) -> Optimiser:
     """BORE over ``[0, 1]^dim`` with a given classifier (Algorithm 3).
 
@@ -227,6 +231,11 @@ def make_bore(
         random_rate: probability, in ``[0, 1)``, that an ask after the initial points
             is a uniform random point instead of the argmax (epsilon-greedy; the
             reference implementation's default is 0.1).
+        batch_rule: how ``q > 1`` points are asked at once (beyond the paper,
+            :mod:`amppi.optim.batch`): ``"liar"`` (each pending point labelled negative
+            and the classifier refitted: :func:`~amppi.optim.batch.constant_liar`) or
+            ``"independent"`` (``q`` argmaxes from independent keys, one fit each, no
+            information shared). ``q = 1`` never uses it.
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` whose state is the
@@ -234,6 +243,8 @@ def make_bore(
     """
     check_sizes(dim, budget, num_initial)
     _check_bore_options(gamma_start, gamma_end, gamma, num_incumbents, min_distance, random_rate)
+    if batch_rule not in BATCH_RULES:
+        raise ValueError(f"batch_rule must be one of {', '.join(BATCH_RULES)}, got {batch_rule!r}")
     num_incumbents = min(num_incumbents, budget)
 
     def current_labels(state: Observations) -> tuple[Bool[Array, " n"], Bool[Array, " n"]]:
@@ -264,6 +275,8 @@ def make_bore(
         return x, state
 
     opt = observing(dim, budget, ask)
+    if batch_rule == "independent":
+        return opt
     return opt._replace(ask_batch=constant_liar(opt))  # pending points labelled negative
 
 

@@ -74,3 +74,9 @@ def test_model_based_methods_batch_by_the_constant_liar():
 
 def test_an_empty_buffer_lies_with_zero():
     assert float(worst_finite(record(seen_optimiser().init(None), jnp.zeros(2), jnp.nan))) == 0.0
+
+
+def test_bore_s_batch_rule_is_an_option_checked_by_name():
+    assert registry.make("bore-mlp", 2, 10, batch_rule="independent").ask_batch is None
+    with pytest.raises(ValueError, match="batch_rule must be one of liar, independent"):
+        registry.make("bore-rf", 2, 10, batch_rule="penalty")
