@@ -105,16 +105,17 @@ def main(argv: list[str] | None = None) -> None:
     for problem in (PROBLEMS[p] for p in args.problems.split(",")):
         for method in _methods(args.methods):
             for q in batches:
-                rounds, evaluations, first_s = regrets(
-                    method, problem, q, args.iterations, args.seeds
-                )
-                lines.append(
-                    f"| {problem.name} | {method} | {q} | {_mean_se(rounds)} "
-                    f"({args.iterations * q}) | {_mean_se(evaluations)} "
-                    f"({args.iterations // q}) | {first_s:.1f} |"
-                )
+                lines.append(_row(problem, method, q, args.iterations, args.seeds))
                 print(lines[-1], flush=True)
     emit_table(lines, args.out)
+
+
+def _row(problem: Problem, method: str, q: int, iterations: int, seeds: int) -> str:
+    rounds, evaluations, first_s = regrets(method, problem, q, iterations, seeds)
+    return (
+        f"| {problem.name} | {method} | {q} | {_mean_se(rounds)} ({iterations * q}) | "
+        f"{_mean_se(evaluations)} ({iterations // q}) | {first_s:.1f} |"
+    )
 
 
 if __name__ == "__main__":
