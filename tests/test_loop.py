@@ -171,14 +171,15 @@ def test_a_batch_of_q_evaluates_q_distinct_candidates_per_method_in_one_call():
     config = EvalConfig(num_samples=4, horizon=2, num_episodes=1, episode_length=3)
     budget = evaluations(4, 2, batch=3)
     assert budget == 8
-    names = ["random", "bore-mlp"]
+    names = ["random", "cmaes"]  # the liar's own test: tests/optim/test_batch.py
     optimisers = [registry.make(n, 4, budget, num_initial=2) for n in names]
     chunks = make_chunked_run(task, optimisers, [0, 1], 4, config, num_initial=2, batch=3)
     carry, design = jax.jit(chunks.init)(jax.random.key(0))
     carry, rows = jax.jit(lambda c: chunks.advance(c, 2))(carry)
     assert design.g.shape == (2, 2) and rows.g.shape == (2, 6) and rows.x.shape == (2, 6, 4)
     assert int(carry.iteration) == 4
-    assert [int(s.count) for s in carry.states] == [8, 8]  # design 2 + 2 x 3, nothing lost
+    assert int(carry.states[0].count) == 8  # design 2 + 2 x 3, nothing lost
+    assert int(carry.states[1].generation) == 3  # CMA-ES: 6 told points, 3 generations of 2
     np.testing.assert_array_equal(carry.states[0].x[2:], rows.x[0])
     x = np.asarray(rows.x)
     assert len({tuple(p) for p in x.reshape(-1, 4).round(6)}) == 12  # distinct candidates
