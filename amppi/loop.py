@@ -21,7 +21,7 @@ from jaxtyping import Array, Float, Int
 from amppi.control import Controller, MPPIConfig, MPPIParams, mppi
 from amppi.distributions import GammaParams
 from amppi.envs.base import Task
-from amppi.optim.base import Optimiser
+from amppi.optim.base import Optimiser, check_int
 from amppi.optim.batch import ask_batch, tell_batch
 
 __all__ = [
@@ -301,7 +301,8 @@ def make_chunked_run(
         task: the system and its Table 1 settings.
         optimisers: the ``methods`` optimisers over ``[0, 1]^d``, ``d = task.space.ndim``.
         method_ids: ``methods`` stable integers naming each optimiser's random stream.
-        iterations: n, the number of evaluations per optimiser.
+        iterations: n, the iterations of the run, the design's included (with
+            ``batch`` 1, the evaluations per optimiser).
         config: evaluation sizes (defaults: the task's).
         on_iteration: optional host callback given the iteration index after each
             iteration (progress bars, timestamps); it is a ``jax.debug.callback``
@@ -322,7 +323,7 @@ def make_chunked_run(
     Returns:
         The :class:`ChunkedRun`: ``init(key) -> (carry, design history)`` and
         ``advance(carry, n) -> (carry, history of n iterations)``, histories
-        ``(methods, iterations, ...)``.
+        ``(methods, rows, ...)``, one row per evaluation.
 
     Raises:
         ValueError: optimisers and ids differ in number, a bad ``iterations``, or an
@@ -333,10 +334,8 @@ def make_chunked_run(
             f"need one method id per optimiser, got {len(optimisers)} optimisers and "
             f"{len(method_ids)} ids"
         )
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
-        raise ValueError(f"iterations must be an int >= 0, got {iterations!r}")
-    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
-        raise ValueError(f"batch must be an int >= 1, got {batch!r}")
+    check_int("iterations", iterations, 0)
+    check_int("batch", batch, 1)
     told_count = design_size(num_initial, initial_design)
     if told_count > iterations:
         raise ValueError(
