@@ -1,0 +1,141 @@
+"""Diagnose GP-BO runs seed by seed: fitted hyper-parameters, where the asks go, and the
+acquisition maximiser's quality (issue 16, ``benchmarks/results/gp_search.md``).
+
+Run from the repository root::
+
+    .venv/bin/python -m benchmarks.gp_diagnose --method gp-homo-map --seeds 2 6 8 3
+
+For each seed it runs the benchmark's run (``benchmarks/optimisers.py``: the same keys,
+so the same points) and then replays it ask by ask, with the told values, printing for
+every model ask: the lengthscales, signal and noise variance of the fit (standardised
+units; ``*`` marks a value within 5 % (log scale) of its bound; "true" is the noise
+variance in the same units, ``std^2 / var(told g)``), the asked point's
+number of coordinates on the cube's faces (within 1e-3), to the nearest earlier point and to the best observed
+point, and the UCB at the best of the scored points against the UCB at the returned
+point, with a check maximiser (65536 uniform points + L-BFGS from the best 32) beside
+them. Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from amppi import xla_flags
+
+xla_flags.configure()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from amppi.optim import make  # noqa: E402
+from amppi.optim.gp import _homoscedastic_posterior  # noqa: E402
+from amppi.optim.gp_model import (  # noqa: E402
+    KERNELS,
+    LENGTHSCALE_BOUNDS,
+    NOISE_VAR_BOUNDS,
+    SIGNAL_VAR_BOUNDS,
+    predict,
+    standardise,
+    unpack_homoscedastic,
+)
+from amppi.optim.lbfgs import maximise_on_cube  # noqa: E402
+from amppi.optim.synthetic import make_scan_run, objective, simple_regret  # noqa: E402
+from benchmarks.optimisers import PROBLEMS, parse_method  # noqa: E402
+
+
+def _flag(value: float, bounds: tuple[float, float]) -> str:
+    low, high = math.log(bounds[0]), math.log(bounds[1])
+    near = min(math.log(value) - low, high - math.log(value)) < 0.05 * (high - low)
+    return f"{value:.3g}{'*' if near else ''}"
+
+
+def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float) -> None:
+    problem = PROBLEMS[problem_name]
+    dim = problem.box.ndim
+    name, options = parse_method(spec)
+    opt = make(name, dim, budget, **options)
+    kernel = KERNELS[options.get("kernel", "se")]
+    key = jax.random.split(jax.random.key(0), 10)[seed]  # bench_registry's keys, 10 seeds
+    xs, ys = jax.jit(make_scan_run(opt, objective(problem), budget))(key)
+    regret = float(simple_regret(problem, xs, ys))
+    print(f"\n== {spec} {problem_name} seed {seed}: regret {regret:.3f}")
+
+    # The run's keys (make_scan_run, then GP-BO's ask).
+    init_key, key = jax.random.split(key)
+    rounds = jax.random.split(key, budget)
+    ask = jax.jit(opt.ask)
+    tell = jax.jit(opt.tell)
+
+    @jax.jit
+    def acquisition(state, point):
+        y, mask = standardise(state.obs)
+        post = _homoscedastic_posterior(state.obs.x, y, mask, state.hyper, kernel)
+
+        def ucb(p):
+            mean, var = predict(post, p, kernel)
+            return mean + delta * jnp.sqrt(var)
+
+        check = jax.random.uniform(jax.random.key(99), (65536, dim))
+        scores = ucb(check)
+        starts = check[jax.lax.top_k(scores, 32)[1]]
+        best_check, best_value = maximise_on_cube(lambda p: ucb(p[None])[0], starts, 60)
+        best_obs = state.obs.x[jnp.argmax(jnp.where(mask, y, -jnp.inf))]
+        mean, var = predict(post, point[None], kernel)
+        return {
+            "ucb_point": ucb(point[None])[0],
+            "mu_point": mean[0],
+            "sd_point": jnp.sqrt(var[0]),
+            "ucb_check": best_value,
+            "ucb_best_obs": ucb(best_obs[None])[0],
+            "best_check": best_check,
+            "best_obs": best_obs,
+        }
+
+    state = opt.init(init_key)
+    print(
+        " t  lengthscales                               s2     n2      true | face  near  "
+        "to_best | UCB pt / chk / best_obs   mu,sd at pt | g      best_g"
+    )
+    x_all = np.asarray(xs)
+    for t in range(budget):
+        ask_key, _ = jax.random.split(rounds[t])
+        point, state = ask(ask_key, state)
+        drift = float(jnp.max(jnp.abs(point - xs[t])))
+        if t >= 5:
+            info = jax.tree.map(np.asarray, acquisition(state, xs[t]))
+            ls, s2, n2 = (np.asarray(a) for a in unpack_homoscedastic(state.hyper))
+            p = x_all[t]
+            faces = int(np.sum(np.minimum(p, 1 - p) < 1e-3))
+            g_told = np.asarray(ys[:t])
+            true_n2 = float(problem.noise_std(problem.box.decode(xs[t]))) ** 2 / g_told.var()
+            near = float(np.min(np.linalg.norm(x_all[:t] - p, axis=1)))
+            to_best = float(np.linalg.norm(info["best_obs"] - p))
+            print(
+                f"{t:2d} "
+                + " ".join(_flag(float(v), LENGTHSCALE_BOUNDS) for v in ls).ljust(42)
+                + f" {_flag(float(s2), SIGNAL_VAR_BOUNDS):6s} {_flag(float(n2), NOISE_VAR_BOUNDS):7s}"
+                + f" {true_n2:.3f} | {faces}   {near:.3f} {to_best:.3f}"
+                + f" | {info['ucb_point']:.2f} / {info['ucb_check']:.2f} / {info['ucb_best_obs']:.2f}"
+                + f"  {info['mu_point']:+.2f},{info['sd_point']:.2f}"
+                + f" | {float(ys[t]):+.3f} {float(jnp.max(ys[: t + 1])):+.3f}"
+                + (f"  (replay drift {drift:.1e})" if drift > 1e-4 else "")
+            )
+        state = tell(state, xs[t], ys[t])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--method", default="gp-homo-map")
+    parser.add_argument("--problem", default="hartmann6", choices=list(PROBLEMS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[2, 6, 8, 3])
+    parser.add_argument("--budget", type=int, default=50)
+    parser.add_argument("--delta", type=float, default=3.0, help="the method's UCB delta")
+    args = parser.parse_args()
+    for seed in args.seeds:
+        diagnose(args.method, args.problem, seed, args.budget, args.delta)
+
+
+if __name__ == "__main__":
+    main()
