@@ -33,11 +33,23 @@ __all__ = [
 LEVEL = stats.DEFAULT_LEVEL
 
 
-def caption(level: float = LEVEL, resamples: int = stats.DEFAULT_RESAMPLES) -> str:
-    """Figure 3's caption: what the lines and the bands are."""
+def caption(
+    level: float = LEVEL,
+    resamples: int = stats.DEFAULT_RESAMPLES,
+    batched: bool = False,
+    against: str = "iteration",
+) -> str:
+    """Figure 3's caption: what the lines and the bands are (``batched``: some method
+    asks several candidates per iteration; ``against``: the x axis)."""
+    if against == "evaluation":
+        mean = "(1/t') \u03a3 g_i over the first t' evaluations"
+    elif batched:
+        mean = "the mean of g over every evaluation up to and including iteration t'"
+    else:
+        mean = "(1/t') \u03a3 g_i over i \u2264 t'"
     return (
-        "Lines: the mean over seeds of the averaged cumulative reward (1/t') \u03a3 g_i over "
-        "i \u2264 t' (failed g left out); dashed: a variant, in its base method's colour. "
+        f"Lines: the mean over seeds of the averaged cumulative reward {mean} "
+        "(failed g left out); dashed: a variant, in its base method's colour. "
         f"Bands: percentile-bootstrap {100 * level:g} % intervals of that mean ({resamples} "
         "resamples of the seeds); with few seeds they under-cover."
     )
@@ -75,14 +87,22 @@ def line_styles(methods: Iterable[str]) -> dict[str, dict[str, object]]:
     }
 
 
-def figure3(rows: list[dict], path: Path) -> None:
+def figure3(rows: list[dict], path: Path, against: str = "iteration") -> None:
     """One panel per system: each method's mean curve over seeds and its bootstrap 95 % band.
 
+    ``against`` is the x axis: ``"iteration"`` (with several candidates per iteration,
+    the curve at iteration t' is over every evaluation up to and including it) or
+    ``"evaluation"`` (the running mean at each evaluation); the same figure when every
+    iteration has one.
+
     Raises:
-        ValueError: as :func:`experiments.stats.seed_curves`.
+        ValueError: as :func:`experiments.stats.seed_curves`, or an unknown ``against``.
     """
+    if against not in stats.AGAINST:
+        raise ValueError(f"against must be one of {', '.join(stats.AGAINST)}, got {against!r}")
     curves = _curves(rows)
     systems = sorted(curves)
+    batched = any(c.batch > 1 for cells in curves.values() for c in cells.values())
     fig, axes = plt.subplots(
         1, len(systems), figsize=(4.2 * len(systems) + 2.8, 4.4), squeeze=False
     )
@@ -90,17 +110,20 @@ def figure3(rows: list[dict], path: Path) -> None:
         styles = line_styles(curves[system])
         for method in sorted(curves[system]):
             cell = curves[system][method]
-            mean, low, high = stats.mean_curve_interval(cell, level=LEVEL)
+            mean, low, high = stats.mean_curve_interval(cell, level=LEVEL, against=against)
             t = np.arange(1, mean.shape[0] + 1)
-            label = f"{method} ({cell.seeds.size} seeds)"
+            batch = f"q {cell.batch}, " if cell.batch > 1 else ""
+            label = f"{method} ({batch}{cell.seeds.size} seeds)"
             ax.plot(t, mean, label=label, **styles[method])
             ax.fill_between(t, low, high, color=styles[method]["color"], alpha=0.12)
         ax.set_title(system)
-        ax.set_xlabel("iteration")
+        ax.set_xlabel(against)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("averaged cumulative reward")
     axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    fig.text(0.01, 0.01, caption(), fontsize=7, wrap=True, va="bottom")
+    fig.text(
+        0.01, 0.01, caption(batched=batched, against=against), fontsize=7, wrap=True, va="bottom"
+    )
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -110,7 +133,7 @@ def figure3(rows: list[dict], path: Path) -> None:
 def table2(rows: list[dict]) -> str:
     """Per system and method: the best g found (R_max), its episode std (R_sigma), phi and psi.
 
-    R_max is the best g over all seeds and iterations; "seeds' best" gives the mean ± std
+    R_max is the best g over all seeds and evaluations; "seeds' best" gives the mean ± std
     over seeds of each seed's best g, and "Fig. 3 at n" Figure 3's end point: the mean over
     seeds of ``(1/n) sum_i g_i`` over each seed's ``n`` iterations, with its percentile
     bootstrap 95 % interval (:func:`experiments.stats.rank_against_best`, as ``stats.md``).

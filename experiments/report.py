@@ -7,6 +7,9 @@ end points and areas under the curves with bootstrap intervals, rank tests again
 best method, the paper's section 5.4 claims).
 
     python -m experiments.report results/pendulum results/panda_reach --out results
+
+``--against evaluation`` draws Figure 3 against evaluations instead of iterations (they
+differ for sweeps run with ``--batch Q``, which evaluate Q candidates per iteration).
 """
 
 from __future__ import annotations
@@ -42,15 +45,18 @@ def read_sweeps(folders: Sequence[Path]) -> tuple[list[dict], list[str]]:
     return [row for part in parts for row in part], sources
 
 
-def write_outputs(rows: list[dict], out_dir: Path, sources: Sequence[str] = ()) -> None:
-    """Write :data:`OUTPUTS` of ``rows`` into ``out_dir`` (the files atomically).
+def write_outputs(
+    rows: list[dict], out_dir: Path, sources: Sequence[str] = (), against: str = "iteration"
+) -> None:
+    """Write :data:`OUTPUTS` of ``rows`` into ``out_dir`` (the files atomically);
+    Figure 3's x axis is ``against`` (:func:`experiments.plots.figure3`).
 
     Raises:
-        ValueError: a (system, method, seed, iteration) appears twice, or a cell's seeds
-            hold different iterations (:func:`experiments.stats.seed_curves`).
+        ValueError: a (system, method, seed, iteration, batch_index) appears twice, or a
+            cell's seeds hold different iterations (:func:`experiments.stats.seed_curves`).
     """
     table, text = plots.table2(rows), stats.report(rows, sources=sources)
-    plots.figure3(rows, out_dir / "figure3.png")
+    plots.figure3(rows, out_dir / "figure3.png", against=against)
     results.write_atomic(out_dir / "table2.md", table)
     results.write_atomic(out_dir / "stats.md", text)
 
@@ -59,15 +65,24 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m experiments.report", description=__doc__)
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep output folders")
     parser.add_argument("--out", type=Path, required=True, help=f"where {', '.join(OUTPUTS)} go")
+    parser.add_argument(
+        "--against",
+        choices=stats.AGAINST,
+        default="iteration",
+        help="Figure 3's x axis: iterations (with --batch Q sweeps, each point over every "
+        "evaluation up to that iteration) or evaluations (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     try:
         rows, sources = read_sweeps(args.sweeps)
-        keys = [(r["system"], r["method"], r["seed"], r["iteration"]) for r in rows]
+        keys = [
+            (r["system"], r["method"], r["seed"], r["iteration"], r["batch_index"]) for r in rows
+        ]
         if len(keys) != len(set(keys)):
             raise ValueError(
                 "the sweeps overlap: a (system, method, seed, iteration) appears twice"
             )
-        write_outputs(rows, args.out, sources)
+        write_outputs(rows, args.out, sources, args.against)
     except (results.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")
     print(f"{len(rows)} rows; {', '.join(OUTPUTS)} in {args.out}", file=sys.stderr)

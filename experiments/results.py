@@ -8,11 +8,16 @@ under (written first: a CSV without it predates the records and is refused). A c
 file that does not validate raises :class:`ResultsError` naming the file and what is
 wrong, and is never dropped silently.
 
-Columns: system, method, seed, iteration, g (the mean episode return), g_std (the
-std of the episode returns), x (the unit-cube point, JSON list), phi and psi (JSON
-objects of the named values), nonfinite_rollouts, kept_plan_steps, elapsed_s
+Columns: system, method, seed, iteration, batch_index, g (the mean episode return),
+g_std (the std of the episode returns), x (the unit-cube point, JSON list), phi and psi
+(JSON objects of the named values), nonfinite_rollouts, kept_plan_steps, elapsed_s
 (run seconds, compilation excluded and summed over the processes of a resumed run,
 when this iteration finished; lock-step methods and vmapped seeds share it).
+
+A row is one evaluation. With ``--batch 1`` (Algorithm 3) there is one per iteration
+and ``batch_index`` is 0; with ``--batch q`` an iteration after the initial design has
+``q`` rows, ``batch_index`` ``0..q-1`` (:func:`row_index`). Files written before
+``batch_index`` existed (:data:`LEGACY_COLUMNS`) are read with ``batch_index`` 0.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ __all__ = [
     "read_cell",
     "read_results",
     "read_settings",
+    "row_index",
     "settings_path",
     "write_atomic",
     "write_atomic_bytes",
@@ -44,6 +50,7 @@ COLUMNS = (
     "method",
     "seed",
     "iteration",
+    "batch_index",
     "g",
     "g_std",
     "x",
@@ -53,6 +60,7 @@ COLUMNS = (
     "kept_plan_steps",
     "elapsed_s",
 )
+LEGACY_COLUMNS = tuple(c for c in COLUMNS if c != "batch_index")  # one row per iteration
 TEMP_PREFIX = ".tmp-"
 
 
@@ -97,13 +105,23 @@ def settings_path(cell: Path) -> Path:
     return cell.with_suffix(".json")
 
 
+def row_index(iterations: int, design: int = 0, batch: int = 1) -> list[tuple[int, int]]:
+    """``(iteration, batch_index)`` of each row of a cell, in order: the ``design`` rows
+    (one per iteration), then ``batch`` per iteration up to ``iterations``."""
+    first = [(t, 0) for t in range(min(design, iterations))] if batch != 1 else []
+    return first + [(t, j) for t in range(len(first), iterations) for j in range(batch)]
+
+
 def _to_csv(rows: Iterable[dict]) -> str:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow(
-            {k: v if isinstance(v, str | int | float) else json.dumps(v) for k, v in row.items()}
+            {
+                k: v if isinstance(v, str | int | float) else json.dumps(v)
+                for k, v in {"batch_index": 0, **row}.items()
+            }
         )
     return buffer.getvalue()
 
@@ -134,6 +152,7 @@ def _parse_row(path: Path, line: int, raw: dict) -> dict:
         row = dict(raw)
         row["seed"] = int(raw["seed"])
         row["iteration"] = int(raw["iteration"])
+        row["batch_index"] = int(raw.get("batch_index", 0))
         for field in ("g", "g_std", "elapsed_s"):
             row[field] = float(raw[field])
         for field in ("nonfinite_rollouts", "kept_plan_steps"):
@@ -155,7 +174,7 @@ def read_rows(path: Path) -> list[dict]:
     if not text.endswith("\n"):
         raise ResultsError(f"{path}: truncated (no final newline); delete it to rerun")
     reader = csv.DictReader(io.StringIO(text))
-    if tuple(reader.fieldnames or ()) != COLUMNS:
+    if tuple(reader.fieldnames or ()) not in (COLUMNS, LEGACY_COLUMNS):
         raise ResultsError(
             f"{path}: unexpected header {reader.fieldnames!r}; expected {list(COLUMNS)}"
         )
@@ -167,30 +186,53 @@ def read_rows(path: Path) -> list[dict]:
     return rows
 
 
-def read_cell(path: Path, system: str, method: str, seed: int, iterations: int) -> list[dict]:
-    """Read and validate a finished cell: ``iterations`` rows 0..n-1 of that cell."""
+def read_cell(
+    path: Path,
+    system: str,
+    method: str,
+    seed: int,
+    iterations: int,
+    design: int = 0,
+    batch: int = 1,
+) -> list[dict]:
+    """Read and validate a finished cell: its rows of iterations 0..n-1, as
+    :func:`row_index` of ``(iterations, design, batch)`` orders them (one per iteration
+    at ``batch`` 1)."""
     rows = read_rows(path)
     keys = {(r["system"], r["method"], r["seed"]) for r in rows}
     if keys != {(system, method, seed)}:
         raise ResultsError(
             f"{path}: holds rows of {sorted(keys)}, expected {(system, method, seed)}"
         )
-    if [r["iteration"] for r in rows] != list(range(iterations)):
+    found = [(r["iteration"], r["batch_index"]) for r in rows]
+    expected = row_index(iterations, design, batch)
+    if found != expected and batch == 1:
         raise ResultsError(
             f"{path}: has iterations {[r['iteration'] for r in rows][:5]}... ({len(rows)} rows), "
             f"expected 0..{iterations - 1}; delete it (or pass the iterations it was run with)"
+        )
+    if found != expected:
+        raise ResultsError(
+            f"{path}: has (iteration, batch_index) {found[:5]}... ({len(rows)} rows), expected "
+            f"{len(expected)}: a design of {design}, then {batch} per iteration up to "
+            f"iteration {iterations - 1}; delete it (or pass the settings it was run with)"
         )
     return rows
 
 
 def merge_cells(
-    out_dir: Path, cells: Sequence[tuple[str, str, int]], iterations: int
+    out_dir: Path,
+    cells: Sequence[tuple[str, str, int]],
+    iterations: int,
+    design: int = 0,
+    batch: int = 1,
 ) -> list[dict]:
-    """Concatenate the given cells' rows into ``out_dir/results.csv`` (atomically)."""
+    """Concatenate the given cells' rows into ``out_dir/results.csv`` (atomically);
+    each cell as :func:`read_cell` checks it."""
     rows = []
     for system, method, seed in cells:
         path = cell_path(out_dir, system, method, seed)
-        rows.extend(read_cell(path, system, method, seed, iterations))
+        rows.extend(read_cell(path, system, method, seed, iterations, design, batch))
     write_atomic(out_dir / "results.csv", _to_csv(rows))
     return rows
 

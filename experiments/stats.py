@@ -19,6 +19,12 @@ smallest one-sided p-value they can give is ``1 / C(n + m, n)`` (:func:`min_atta
 0.05 for 3 seeds against 3, so **no 3-seed comparison can reach p < 0.05**, however
 far apart the methods are; with 10 seeds against 10 it is 5.4e-6.
 
+With several candidates per iteration (``--batch q``, one row per evaluation) the
+curve at iteration ``t'`` is the running mean over *every evaluation* up to and
+including iteration ``t'`` (:attr:`Cell.curves`); :attr:`Cell.evaluation_curves` is the
+same running mean at every evaluation. With one candidate per iteration the two are
+the same curve, the paper's.
+
 Rewards are maximised: higher is better unless ``higher_is_better=False`` (regrets).
 
     python -m experiments.stats results/pendulum results/panda_reach --out results/stats.md
@@ -41,6 +47,7 @@ import numpy as np
 from scipy.stats import mannwhitneyu
 
 __all__ = [
+    "AGAINST",
     "Cell",
     "CellStats",
     "Claim",
@@ -71,6 +78,7 @@ PAPER_BORE = ("bore-mlp", "bore-rf")
 PAPER_GP = ("gp-homo", "gp-hetero")
 PAPER_BEHIND = ("tpe", "cmaes")
 PAPER_LARGEST_GAP_SYSTEM = "panda_reach"
+AGAINST = ("iteration", "evaluation")  # Figure 3's x axis
 
 
 def averaged_cumulative_reward(g: np.ndarray) -> np.ndarray:
@@ -95,58 +103,102 @@ def averaged_cumulative_reward(g: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Cell:
-    """One (system, method): its seeds' objective values in iteration order.
+    """One (system, method): its seeds' objective values in evaluation order.
 
     Attributes:
         system, method: the names in the results rows.
         seeds: ``(S,)`` the seed numbers, ascending.
-        g: ``(S, n)`` the objective per seed and iteration (NaN where it failed).
+        g: ``(S, E)`` the objective per seed and evaluation (NaN where it failed); one
+            evaluation per iteration unless ``iteration`` says otherwise.
+        iteration: ``(E,)`` the iteration of each evaluation, non-decreasing; ``None``:
+            evaluation ``i`` is iteration ``i``.
     """
 
     system: str
     method: str
     seeds: np.ndarray
     g: np.ndarray
+    iteration: np.ndarray | None = None
+
+    @property
+    def evaluation_curves(self) -> np.ndarray:
+        """``(S, E)`` the averaged cumulative reward per seed after each evaluation."""
+        return averaged_cumulative_reward(self.g)
 
     @property
     def curves(self) -> np.ndarray:
-        """``(S, n)`` the averaged cumulative reward per seed."""
-        return averaged_cumulative_reward(self.g)
+        """``(S, n)`` the averaged cumulative reward per seed and iteration: the running
+        mean over every evaluation up to and including that iteration."""
+        curves = self.evaluation_curves
+        if self.iteration is None:
+            return curves
+        last = np.flatnonzero(np.diff(self.iteration, append=np.inf) != 0)
+        return curves[:, last]
+
+    @property
+    def batch(self) -> int:
+        """The most evaluations one iteration holds (1: Algorithm 3's one per iteration)."""
+        if self.iteration is None or self.iteration.size == 0:
+            return 1
+        return int(np.max(np.unique(self.iteration, return_counts=True)[1]))
+
+
+def _expected_index(keys: set[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Iterations ``0..n-1`` and, in each, batch indices ``0..q_t-1``, as ``keys`` reach."""
+    n = 1 + max(t for t, _ in keys)
+    width = defaultdict(lambda: 1)
+    for t, j in keys:
+        width[t] = max(width[t], j + 1)
+    return [(t, j) for t in range(n) for j in range(width[t])]
 
 
 def seed_curves(rows: Iterable[dict]) -> dict[tuple[str, str], Cell]:
     """Group results rows (:func:`experiments.results.read_results`) into cells.
 
+    A row is one evaluation, ``(iteration, batch_index)`` (``batch_index`` 0 where
+    absent: one per iteration).
+
     Returns:
         ``(system, method) -> Cell``, sorted by key.
 
     Raises:
-        ValueError: a (system, method, seed, iteration) appears twice, or a cell's seeds
-            do not all hold iterations ``0..n-1`` (a missing row is not a failed one).
+        ValueError: a (system, method, seed, iteration, batch_index) appears twice, or a
+            cell's seeds do not all hold the evaluations of iterations ``0..n-1`` (a
+            missing row is not a failed one).
     """
-    cells: dict[tuple[str, str], dict[int, dict[int, float]]] = defaultdict(
+    cells: dict[tuple[str, str], dict[int, dict[tuple[int, int], float]]] = defaultdict(
         lambda: defaultdict(dict)
     )
     for r in rows:
         its = cells[(r["system"], r["method"])][int(r["seed"])]
-        if int(r["iteration"]) in its:
+        index = (int(r["iteration"]), int(r.get("batch_index", 0)))
+        if index in its:
+            where = f" batch_index {index[1]}" if index[1] else ""
             raise ValueError(
-                f"{r['system']}/{r['method']} seed {r['seed']} iteration {r['iteration']} "
-                "appears twice"
+                f"{r['system']}/{r['method']} seed {r['seed']} iteration {r['iteration']}"
+                f"{where} appears twice"
             )
-        its[int(r["iteration"])] = float(r["g"])
+        its[index] = float(r["g"])
     out = {}
     for (system, method), by_seed in sorted(cells.items()):
         seeds = sorted(by_seed)
-        n = 1 + max(max(its) for its in by_seed.values())
+        expected = _expected_index(set().union(*by_seed.values()))
+        n = expected[-1][0] + 1
         for s in seeds:
-            if sorted(by_seed[s]) != list(range(n)):
-                raise ValueError(
-                    f"{system}/{method} seed {s} has {len(by_seed[s])} of iterations 0..{n - 1}; "
-                    "every seed of a cell must hold the same iterations"
+            if sorted(by_seed[s]) != expected:
+                what = (
+                    f"{len(by_seed[s])} of iterations 0..{n - 1}"
+                    if len(expected) == n
+                    else f"{len(by_seed[s])} of the {len(expected)} evaluations of iterations "
+                    f"0..{n - 1}"
                 )
-        g = np.array([[by_seed[s][t] for t in range(n)] for s in seeds], dtype=float)
-        out[(system, method)] = Cell(system, method, np.array(seeds), g)
+                raise ValueError(
+                    f"{system}/{method} seed {s} has {what}; every seed of a cell must hold "
+                    "the same iterations"
+                )
+        g = np.array([[by_seed[s][k] for k in expected] for s in seeds], dtype=float)
+        iteration = None if len(expected) == n else np.array([t for t, _ in expected])
+        out[(system, method)] = Cell(system, method, np.array(seeds), g, iteration)
     return out
 
 
@@ -226,6 +278,7 @@ def mean_curve_interval(
     resamples: int = DEFAULT_RESAMPLES,
     seed: int = 0,
     level: float = DEFAULT_LEVEL,
+    against: str = "iteration",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Figure 3's line and band: the across-seed mean curve and its bootstrap interval.
 
@@ -235,12 +288,17 @@ def mean_curve_interval(
         resamples: bootstrap resamples over seeds.
         seed: the bootstrap's seed.
         level: the interval's coverage.
+        against: ``"iteration"`` (:attr:`Cell.curves`) or ``"evaluation"``
+            (:attr:`Cell.evaluation_curves`); the same with one evaluation per iteration.
 
     Returns:
-        ``(mean, low, high)``, each ``(n,)``: the mean over seeds of :attr:`Cell.curves`
-        (NaN seeds left out, as ``np.nanmean``) and its pointwise percentile interval.
+        ``(mean, low, high)``, each ``(n,)`` (or ``(E,)``): the mean over seeds of the
+        curves (NaN seeds left out, as ``np.nanmean``) and its pointwise percentile
+        interval.
     """
-    curves = cell.curves
+    if against not in AGAINST:
+        raise ValueError(f"against must be one of {', '.join(AGAINST)}, got {against!r}")
+    curves = cell.curves if against == "iteration" else cell.evaluation_curves
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         mean = np.nanmean(curves, axis=0)
@@ -660,8 +718,10 @@ def report(
     alpha: float = DEFAULT_ALPHA,
 ) -> str:
     """The whole markdown report: the rank table, the claims and what they rest on."""
-    stats = rank_against_best(seed_curves(rows), resamples=resamples, seed=seed, level=level)
+    cells = seed_curves(rows)
+    stats = rank_against_best(cells, resamples=resamples, seed=seed, level=level)
     claims = paper_claims(stats, alpha=alpha, level=level)
+    batches = sorted({c.batch for c in cells.values()} - {1})
     gaps = largest_gap(claims)
     seed_counts = sorted({s.end.n for rows_ in stats.values() for s in rows_})
     floors = ", ".join(f"{n} vs {n} seeds: {min_attainable_p(n, n):.2g}" for n in seed_counts)
@@ -674,6 +734,15 @@ def report(
         "- End point: the averaged cumulative reward `(1/n) sum_i g_i` at the last "
         "iteration; AUC: its mean over iterations (section 5.4). Failed g are left out "
         "of the running mean.",
+        *(
+            [
+                f"- Several candidates per iteration (q = {', '.join(map(str, batches))}): "
+                "the running mean at an iteration is over every evaluation up to and "
+                "including it."
+            ]
+            if batches
+            else []
+        ),
         "- p vs best: one-sided Mann-Whitney U p that the best method's seeds are ahead. "
         f"The smallest p a comparison can reach: {floors}; "
         "3 seeds against 3 cannot reach p < 0.05.",

@@ -1,5 +1,7 @@
 """Figure 3, Table 2 and stats.md from results rows: files written, columns and intervals."""
 
+import csv
+
 import numpy as np
 import pytest
 
@@ -136,3 +138,41 @@ def test_report_names_a_cell_whose_seeds_hold_different_iterations(tmp_path):
     with pytest.raises(SystemExit, match="pendulum/random seed 1 has 2 of iterations 0..3"):
         report.main([str(tmp_path), "--out", str(tmp_path / "out")])
     assert not (tmp_path / "out").exists()
+
+
+def test_batched_rows_plot_against_iterations_or_evaluations_and_old_files_still_read(tmp_path):
+    index = results.row_index(ITERATIONS, design=1, batch=3)  # 1 + 3 x 3 evaluations
+    rows = [
+        dict(r, iteration=t, batch_index=j, g=r["g"] + j)
+        for r in make_rows(methods=("random",), seeds=2)
+        if r["iteration"] == 0
+        for t, j in index
+    ]
+    for against in ("iteration", "evaluation"):
+        plots.figure3(rows, tmp_path / f"{against}.png", against=against)
+    with pytest.raises(ValueError, match="against must be one of iteration, evaluation"):
+        plots.figure3(rows, tmp_path / "x.png", against="time")
+    assert "every evaluation up to and including" in plots.caption(batched=True)
+
+    cell = results.cell_path(tmp_path / "a", "pendulum", "random", 0)
+    results.write_cell(cell, [r for r in rows if r["seed"] == 0], {})
+    assert len(results.read_cell(cell, "pendulum", "random", 0, ITERATIONS, 1, 3)) == 10
+    with pytest.raises(results.ResultsError, match=r"expected 7: a design of 1, then 2 per"):
+        results.read_cell(cell, "pendulum", "random", 0, ITERATIONS, 1, 2)
+    results.merge_cells(tmp_path / "a", [("pendulum", "random", 0)], ITERATIONS, 1, 3)
+    report.main([str(tmp_path / "a"), "--out", str(tmp_path / "out"), "--against", "evaluation"])
+    assert (tmp_path / "out" / "figure3.png").exists()
+
+
+def test_a_results_file_from_before_batch_index_reads_as_one_evaluation_per_iteration(tmp_path):
+    rows = make_rows(methods=("random",), seeds=1)
+    write_sweep(tmp_path, rows)
+    path = tmp_path / "results.csv"
+    table = list(csv.reader(path.read_text().splitlines()))
+    drop = table[0].index("batch_index")
+    with path.open("w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows(r[:drop] + r[drop + 1 :] for r in table)
+    assert path.read_text().startswith("system,method,seed,iteration,g,")
+    read = results.read_results(path)
+    assert [r["batch_index"] for r in read] == [0] * ITERATIONS
+    assert [r["g"] for r in read] == [r["g"] for r in rows]

@@ -54,6 +54,32 @@ def test_missing_or_duplicate_rows_are_refused() -> None:
         stats.seed_curves([*rows, rows[0]])
 
 
+def test_with_several_evaluations_per_iteration_the_curve_is_over_every_evaluation_so_far():
+    # a design of one evaluation, then two per iteration: rows (0, 0), (1, 0), (1, 1), ...
+    index = results.row_index(3, design=1, batch=2)
+    g = np.array([[1.0, 2.0, 6.0, 3.0, np.nan], [0.0, 0.0, 0.0, 0.0, 4.0]])
+    rows = [
+        {"system": "p", "method": "a", "seed": s, "iteration": t, "batch_index": j, "g": v}
+        for s, seed_g in enumerate(g)
+        for (t, j), v in zip(index, seed_g, strict=True)
+    ]
+    cell = stats.seed_curves(rows[::-1])[("p", "a")]  # in any order
+    assert cell.batch == 2 and cell.iteration.tolist() == [0, 1, 1, 2, 2]
+    np.testing.assert_array_equal(cell.g, g)
+    np.testing.assert_allclose(cell.evaluation_curves[0], [1.0, 1.5, 3.0, 3.0, 3.0])
+    np.testing.assert_allclose(cell.curves, [[1.0, 3.0, 3.0], [0.0, 0.0, 0.8]])
+    mean, _, _ = stats.mean_curve_interval(cell, resamples=10, against="evaluation")
+    assert mean.shape == (5,)
+    assert "(q = 2)" in stats.report(rows, resamples=10)
+    with pytest.raises(ValueError, match="seed 1 has 4 of the 5 evaluations of iterations 0..2"):
+        stats.seed_curves(rows[:-1])
+    with pytest.raises(ValueError, match="iteration 1 batch_index 1 appears twice"):
+        stats.seed_curves([*rows, rows[2]])
+    one = stats.seed_curves(_rows({("p", "a"): g}))[("p", "a")]  # no batch_index: one each
+    assert one.batch == 1 and one.iteration is None
+    np.testing.assert_array_equal(one.curves, one.evaluation_curves)
+
+
 def test_the_interval_covers_the_true_mean_in_most_repetitions_and_narrows_with_seeds() -> None:
     rng = np.random.default_rng(0)
     true_mean, repetitions = 1.0, 200
@@ -197,6 +223,7 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
                             "method": method,
                             "seed": seed,
                             "iteration": iteration,
+                            "batch_index": 0,
                             "g": g + rng.normal(0.0, 1.0),
                             "g_std": 1.0,
                             "x": json.dumps([0.5]),
