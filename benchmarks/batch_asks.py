@@ -8,7 +8,10 @@ Run from the repository root::
 Every method runs ``--iterations`` rounds of ``q`` asks (``amppi.optim.batch.ask_batch``:
 independent draws for random search, TPE and CMA-ES, the constant liar for BORE and
 GP-BO), each round's ``q`` points evaluated together, as one jitted ``lax.scan`` per seed
-(``amppi.optim.synthetic.make_scan_run``). For each ``q`` it reports the simple regret
+(``amppi.optim.synthetic.make_scan_run``). The peer ``optuna-tpe`` (the ``bench`` extra:
+Optuna 5) is Optuna's batch rule for TPE: ``TPESampler(constant_liar=True)``, ``q``
+``study.ask()`` calls a round, then ``q`` tells (its seeds are NumPy's, so its draws are
+not ours). For each ``q`` it reports the simple regret
 ``f(x*) - f_min`` at the best observed point (mean and standard error over seeds):
 
 - at equal iterations: after all ``--iterations`` rounds (``iterations x q`` evaluations),
@@ -42,7 +45,7 @@ from amppi.optim.synthetic import (  # noqa: E402
     simple_regret,
 )
 from benchmarks.common import emit_table, machine  # noqa: E402
-from benchmarks.optimisers import parse_method  # noqa: E402
+from benchmarks.optimisers import _numpy_objective, _regret, parse_method  # noqa: E402
 
 PROBLEMS = {p.name: p for p in (BRANIN, HARTMANN6)}
 
@@ -54,6 +57,8 @@ def regrets(method: str, problem: Problem, q: int, iterations: int, seeds: int):
         ``(at equal iterations, at equal evaluations, seconds of the first run)``.
     """
     budget = iterations * q
+    if method == "optuna-tpe":
+        return _optuna_regrets(problem, q, iterations, seeds)
     name, options = parse_method(method)
     opt = make(name, problem.box.ndim, budget, **options)
     run = jax.jit(make_scan_run(opt, objective(problem), budget, batch=q))
@@ -64,6 +69,37 @@ def regrets(method: str, problem: Problem, q: int, iterations: int, seeds: int):
         first_s = time.perf_counter() - start if math.isnan(first_s) else first_s
         by_rounds.append(float(simple_regret(problem, xs, ys)))
         by_evaluations.append(float(simple_regret(problem, xs[:iterations], ys[:iterations])))
+    return by_rounds, by_evaluations, first_s
+
+
+def _optuna_regrets(problem: Problem, q: int, iterations: int, seeds: int):
+    """:func:`regrets` for Optuna's constant-liar TPE (ask ``q`` trials, then tell them)."""
+    import warnings
+
+    import numpy as np
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    by_rounds, by_evaluations, first_s = [], [], math.nan
+    for seed in range(seeds):
+        start = time.perf_counter()
+        sampler = optuna.samplers.TPESampler(seed=seed, constant_liar=q > 1)
+        study = optuna.create_study(sampler=sampler)
+        value = _numpy_objective(problem, seed)
+        dim = problem.box.ndim
+        xs, ys = [], []
+        for _ in range(iterations):
+            trials = [study.ask() for _ in range(q)]
+            for trial in trials:
+                u = np.array([trial.suggest_float(f"u{i}", 0.0, 1.0) for i in range(dim)])
+                xs.append(u)
+                ys.append(value(u))
+            for trial, y in zip(trials, ys[-q:], strict=True):
+                study.tell(trial, y)
+        first_s = time.perf_counter() - start if math.isnan(first_s) else first_s
+        by_rounds.append(_regret(problem, xs, ys))
+        by_evaluations.append(_regret(problem, xs[:iterations], ys[:iterations]))
     return by_rounds, by_evaluations, first_s
 
 
@@ -82,8 +118,8 @@ def main(argv: list[str] | None = None) -> None:
         "--methods",
         default="random,bore-mlp,bore-rf,gp-homo,tpe,cmaes",
         help="registry names, each with options as NAME:KEY=VALUE[,KEY=VALUE...] "
-        "(e.g. bore-mlp:batch_rule=independent); separate methods with ';' when options "
-        "are given",
+        "(e.g. bore-mlp:batch_rule=independent), or the peer optuna-tpe; separate methods "
+        "with ';' when options are given",
     )
     parser.add_argument("--problems", default="branin,hartmann6")
     parser.add_argument("--batches", default="1,4,16", help="the q values, comma-separated")
