@@ -9,11 +9,12 @@ For each seed it runs the benchmark's run (``benchmarks/optimisers.py``: the sam
 so the same points) and then replays it ask by ask, with the told values, printing for
 every model ask: the lengthscales, signal and noise variance of the fit (standardised
 units; ``*`` marks a value within 5 % (log scale) of its bound; "true" is the noise
-variance in the same units, ``std^2 / var(told g)``), the asked point's
-number of coordinates on the cube's faces (within 1e-3), to the nearest earlier point and to the best observed
-point, and the UCB at the best of the scored points against the UCB at the returned
-point, with a check maximiser (65536 uniform points + L-BFGS from the best 32) beside
-them. Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only.
+variance in the same units, ``std^2 / var(told g)``), how many of the asked point's
+coordinates lie on the cube's faces (within 1e-3), its distance to the nearest earlier
+point and to the best observed point, and the UCB at the returned point beside a check
+maximiser's (65536 uniform points + L-BFGS from the best 32) and the best observed
+point's; then a summary line. Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only;
+the UCB columns assume the UCB acquisition.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float)
         "to_best | UCB pt / chk / best_obs   mu,sd at pt | g      best_g"
     )
     x_all = np.asarray(xs)
+    summary = []
     for t in range(budget):
         ask_key, _ = jax.random.split(rounds[t])
         point, state = ask(ask_key, state)
@@ -112,17 +114,26 @@ def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float)
             true_n2 = float(problem.noise_std(problem.box.decode(xs[t]))) ** 2 / g_told.var()
             near = float(np.min(np.linalg.norm(x_all[:t] - p, axis=1)))
             to_best = float(np.linalg.norm(info["best_obs"] - p))
+            s2_text = _flag(float(s2), SIGNAL_VAR_BOUNDS)
+            n2_text = _flag(float(n2), NOISE_VAR_BOUNDS)
+            ucb = f"{info['ucb_point']:.2f} / {info['ucb_check']:.2f} / {info['ucb_best_obs']:.2f}"
             print(
                 f"{t:2d} "
                 + " ".join(_flag(float(v), LENGTHSCALE_BOUNDS) for v in ls).ljust(42)
-                + f" {_flag(float(s2), SIGNAL_VAR_BOUNDS):6s} {_flag(float(n2), NOISE_VAR_BOUNDS):7s}"
-                + f" {true_n2:.3f} | {faces}   {near:.3f} {to_best:.3f}"
-                + f" | {info['ucb_point']:.2f} / {info['ucb_check']:.2f} / {info['ucb_best_obs']:.2f}"
-                + f"  {info['mu_point']:+.2f},{info['sd_point']:.2f}"
+                + f" {s2_text:6s} {n2_text:7s} {true_n2:.3f} | {faces}   {near:.3f} {to_best:.3f}"
+                + f" | {ucb}  {info['mu_point']:+.2f},{info['sd_point']:.2f}"
                 + f" | {float(ys[t]):+.3f} {float(jnp.max(ys[: t + 1])):+.3f}"
                 + (f"  (replay drift {drift:.1e})" if drift > 1e-4 else "")
             )
+            summary.append((faces, n2 / true_n2, info["ucb_check"] - info["ucb_point"]))
         state = tell(state, xs[t], ys[t])
+    faces, noise_ratio, shortfall = (np.array(c) for c in zip(*summary, strict=True))
+    print(
+        f"summary: asks with a coordinate on a face {np.mean(faces > 0):.0%}, mean such "
+        f"coordinates {faces.mean():.1f} of {dim}; fitted / true noise variance median "
+        f"{np.median(noise_ratio):.3f}; UCB shortfall to the check maximiser: max "
+        f"{shortfall.max():.3f}, asks short by > 0.05: {np.sum(shortfall > 0.05)}"
+    )
 
 
 def main() -> None:

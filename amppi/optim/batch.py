@@ -29,7 +29,15 @@ from jaxtyping import Array, Float
 
 from amppi.optim.base import Observations, Optimiser, OptState, check_int, valid_mask
 
-__all__ = ["BatchAsk", "ask_batch", "constant_liar", "independent", "tell_batch"]
+__all__ = [
+    "BATCH_RULES",
+    "BatchAsk",
+    "ask_batch",
+    "constant_liar",
+    "independent",
+    "tell_batch",
+    "with_batch_rule",
+]
 
 BatchAsk = Callable[[Array, OptState, int], tuple[Float[Array, "q d"], OptState]]
 
@@ -79,6 +87,26 @@ def constant_liar(
         return jnp.concatenate([first[None], rest]), asked
 
     return ask
+
+
+BATCH_RULES = ("liar", "independent")
+
+
+def with_batch_rule(
+    opt: Optimiser,
+    rule: str,
+    observations: Callable[[OptState], Observations] = lambda state: state,
+) -> Optimiser:
+    """``opt`` asking ``q > 1`` points by ``rule``: ``"liar"`` or ``"independent"``.
+
+    Raises:
+        ValueError: naming ``batch_rule`` for another value.
+    """
+    if rule not in BATCH_RULES:
+        raise ValueError(f"batch_rule must be one of {', '.join(BATCH_RULES)}, got {rule!r}")
+    if rule == "independent":
+        return opt._replace(ask_batch=None)
+    return opt._replace(ask_batch=constant_liar(opt, observations))
 
 
 def ask_batch(

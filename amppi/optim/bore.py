@@ -69,7 +69,7 @@ from amppi.optim.base import (
     uniform,
     valid_mask,
 )
-from amppi.optim.batch import constant_liar
+from amppi.optim.batch import with_batch_rule
 from amppi.optim.classifiers.forest import ForestConfig, fit_forest, forest_probability
 from amppi.optim.classifiers.mlp import MLPConfig, fit_mlp, mlp_logit
 
@@ -150,9 +150,6 @@ def labels(
 ) -> Bool[Array, " n"]:
     """BORE's labels ``z = [g >= tau]`` (Eq. (separation)); masked-out rows are ``False``."""
     return mask & jnp.isfinite(g) & (g >= tau)
-
-
-BATCH_RULES = ("liar", "independent")
 
 
 def _check_bore_options(
@@ -243,8 +240,6 @@ def make_bore(
     """
     check_sizes(dim, budget, num_initial)
     _check_bore_options(gamma_start, gamma_end, gamma, num_incumbents, min_distance, random_rate)
-    if batch_rule not in BATCH_RULES:
-        raise ValueError(f"batch_rule must be one of {', '.join(BATCH_RULES)}, got {batch_rule!r}")
     num_incumbents = min(num_incumbents, budget)
 
     def current_labels(state: Observations) -> tuple[Bool[Array, " n"], Bool[Array, " n"]]:
@@ -274,10 +269,8 @@ def make_bore(
             x = jnp.where(use_model & _near_duplicate(state, x, min_distance), random_point, x)
         return x, state
 
-    opt = observing(dim, budget, ask)
-    if batch_rule == "independent":
-        return opt
-    return opt._replace(ask_batch=constant_liar(opt))  # pending points labelled negative
+    # the liar: pending points labelled negative
+    return with_batch_rule(observing(dim, budget, ask), batch_rule)
 
 
 def _mlp_classifier(net: MLPConfig, search: GradientConfig) -> Classifier:

@@ -38,6 +38,7 @@ from amppi.optim.base import (
     observing,
     valid_mask,
 )
+from amppi.optim.batch import with_batch_rule
 
 __all__ = [
     "bandwidth",
@@ -144,6 +145,7 @@ def make_tpe(
     gamma: float = 0.5,
     num_candidates: int = 24,
     prior_weight: float = 1.0,
+    batch_rule: str = "independent",
 ) -> Optimiser:
     """TPE over ``[0, 1]^dim`` with the paper's quantile ``gamma = 0.5`` (Sec. 5.2).
 
@@ -154,7 +156,8 @@ def make_tpe(
     methods"); ``num_candidates = 24`` and ``prior_weight = 1`` are Optuna's
     ``TPESampler`` defaults (``n_ei_candidates``, ``prior_weight``), like the bandwidth
     rule (module docstring); ``num_initial = 5`` is the initial design every model-based
-    method here shares, not tuned. None was tuned on any benchmark.
+    method here shares, not tuned; ``batch_rule = "independent"`` is Optuna's default
+    (``constant_liar=False``). None was tuned on any benchmark.
 
     Args:
         dim: search-space dimension ``d``.
@@ -163,6 +166,10 @@ def make_tpe(
         gamma: quantile of the good group, in ``(0, 1)``.
         num_candidates: points drawn from ``a(x)`` per ask.
         prior_weight: weight of each estimator's prior component, ``> 0``.
+        batch_rule: how ``q > 1`` points are asked at once (beyond the paper,
+            :mod:`amppi.optim.batch`): ``"independent"`` (``q`` draws from one density
+            ratio) or ``"liar"`` (each pending point told the worst ``g``, so it joins
+            the bad group: Optuna's ``constant_liar=True``). ``q = 1`` never uses it.
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` whose state is the
@@ -182,4 +189,4 @@ def make_tpe(
         return candidates[jnp.argmax(score)], obs
 
     ask = model_or_uniform(dim, enough_valid(max(num_initial, 2)), model_ask)
-    return observing(dim, budget, ask)
+    return with_batch_rule(observing(dim, budget, ask), batch_rule)

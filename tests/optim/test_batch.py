@@ -76,7 +76,10 @@ def test_an_empty_buffer_lies_with_zero():
     assert float(worst_finite(record(seen_optimiser().init(None), jnp.zeros(2), jnp.nan))) == 0.0
 
 
-def test_bore_s_batch_rule_is_an_option_checked_by_name():
+def test_bore_and_tpe_take_the_batch_rule_as_an_option_checked_by_name():
     assert registry.make("bore-mlp", 2, 10, batch_rule="independent").ask_batch is None
-    with pytest.raises(ValueError, match="batch_rule must be one of liar, independent"):
-        registry.make("bore-rf", 2, 10, batch_rule="penalty")
+    assert registry.make("tpe", 2, 10).ask_batch is None  # Optuna's default: no liar
+    assert registry.make("tpe", 2, 10, batch_rule="liar").ask_batch is not None
+    for name in ["bore-rf", "tpe"]:
+        with pytest.raises(ValueError, match="batch_rule must be one of liar, independent"):
+            registry.make(name, 2, 10, batch_rule="penalty")
