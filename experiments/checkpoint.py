@@ -8,9 +8,12 @@ to go on from where it stopped, and the history so far:
   unpadded. Typed PRNG keys are stored as their ``jax.random.key_data`` (uint32) and
   rebuilt with ``jax.random.wrap_key_data`` and the recorded implementation.
 - ``history.<field>``: the :class:`~amppi.loop.RunResult` of iterations ``0..k-1``,
-  ``(seeds, methods, k, ...)``; ``elapsed``: ``(k,)`` run seconds at which each finished.
-- ``manifest``: JSON (as bytes) with the settings that shaped the run, the code
-  fingerprint, ``iteration`` (= k), the leaves' paths, dtypes and shapes.
+  ``(seeds, methods, rows, ...)``, one row per evaluation (``rows`` = k with one
+  candidate per iteration; the design's, then ``batch`` per iteration with ``--batch``);
+  ``elapsed``: ``(k,)`` run seconds at which each iteration finished.
+- ``manifest``: JSON (as bytes) with the settings that shaped the run (``batch``
+  among them), the code fingerprint, ``iteration`` (= k), the leaves' paths, dtypes
+  and shapes.
 
 The arrays and the manifest are one file, written through a temporary file, fsync and
 ``os.replace`` (:func:`experiments.results.write_atomic_bytes`), so a kill leaves the
@@ -58,8 +61,9 @@ def save(
     Args:
         path: the ``.npz`` file.
         carry: the vmapped run carry, every leaf with the seeds leading.
-        history: the :class:`~amppi.loop.RunResult` so far, ``(seeds, methods, k, ...)``.
-        elapsed: ``(k,)`` seconds at which each iteration finished.
+        history: the :class:`~amppi.loop.RunResult` so far, ``(seeds, methods, rows,
+            ...)``, one row per evaluation.
+        elapsed: ``(k,)`` seconds at which each of the ``k`` iterations finished.
         manifest: JSON-serialisable settings; ``leaves`` and ``format`` are added.
     """
     flat, _ = jax.tree_util.tree_flatten_with_path(carry)

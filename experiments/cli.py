@@ -15,7 +15,7 @@ from pathlib import Path
 
 from amppi import envs
 from amppi.envs.base import Task
-from amppi.loop import INITIAL_DESIGNS, EvalConfig, design_size
+from amppi.loop import INITIAL_DESIGNS, EvalConfig, design_size, evaluations
 from amppi.optim import registry as optim
 from experiments import executors, plan
 
@@ -45,13 +45,13 @@ def _check_names(config: SweepConfig) -> None:
 
 
 def _check_sizes(config: SweepConfig) -> None:
-    required = ("seeds", "iterations", "num_episodes", "chunk_iterations")
+    required = ("seeds", "iterations", "num_episodes", "chunk_iterations", "batch")
     optional = ("num_samples", "horizon", "episode_length")
     for name in (*required, *optional):
         value = getattr(config, name)
         if name in optional and value is None:
             continue
-        if not isinstance(value, int) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{_flag(name)} must be an integer >= 1, got {value!r}")
 
 
@@ -145,6 +145,7 @@ class SweepConfig:
     time_budget: float | None = None
     num_initial: int = 5
     initial_design: str = "uniform"
+    batch: int = 1
 
     def __post_init__(self) -> None:
         for check in (_check_names, _check_sizes, _check_run, _check_system_options, _check_design):
@@ -154,6 +155,11 @@ class SweepConfig:
     def design_size(self) -> int:
         """The iterations of the shared initial design (see :func:`amppi.loop.design_size`)."""
         return design_size(max(self.num_initial, 0), self.initial_design)
+
+    def evaluations(self) -> int:
+        """Evaluations per method and seed: the design's, then ``batch`` per iteration
+        (:func:`amppi.loop.evaluations`; the optimisers' budget and a cell's rows)."""
+        return evaluations(self.iterations, self.design_size(), self.batch)
 
     def factory_options(self, method: str) -> dict:
         """The method's ``--set`` options, and ``num_initial`` of the shared initial design."""
@@ -167,7 +173,7 @@ class SweepConfig:
             for system in self.systems:
                 try:
                     dim = self.task(system).space.ndim
-                    optim.make(method, dim, self.iterations, **self.factory_options(method))
+                    optim.make(method, dim, self.evaluations(), **self.factory_options(method))
                 except (TypeError, ValueError) as error:
                     given = " ".join(f"--set {method}.{k}={v!r}" for k, v in options.items())
                     raise ValueError(f"{method}{f' ({given})' if given else ''}: {error}") from None
@@ -227,7 +233,8 @@ FLAGS: tuple[tuple[str, dict], ...] = (
         "--iterations",
         dict(
             type=int,
-            help="evaluations per run, n in Algorithm 3 (paper: 50; default: %(default)s)",
+            help="iterations per run, n in Algorithm 3, the initial design's included "
+            "(paper: 50; with --batch 1, the evaluations per method; default: %(default)s)",
         ),
     ),
     (
@@ -310,6 +317,17 @@ FLAGS: tuple[tuple[str, dict], ...] = (
             help="uniform: the N points are the first N iterations; worst: of the N points only "
             "the one with the lowest g is told, as iteration 0, so every method starts at the "
             "same worst point (the paper's Figure 3) (default: %(default)s)",
+        ),
+    ),
+    (
+        "--batch",
+        dict(
+            type=int,
+            metavar="Q",
+            help="candidates each method asks per iteration after the initial design "
+            "(amppi.optim.batch), all methods x Q evaluated in one batched call; a cell "
+            "then has one row per evaluation, its iteration and batch_index; 1: Algorithm 3 "
+            "(default: %(default)s)",
         ),
     ),
     (

@@ -27,6 +27,7 @@ __all__ = [
     "check_finished_cells",
     "checkpoint_path",
     "code_record",
+    "recorded_settings",
     "remove_checkpoint",
     "resume_from",
     "settings",
@@ -43,8 +44,10 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     """The settings record of a run of ``methods`` on ``system``: all that shapes its numbers.
 
     The system's Task fields (Table 1 ranges, true theta, default sizes), the
-    evaluation sizes in effect, the iterations, and each method's random stream and
-    ``--set`` options (:mod:`experiments.provenance` compares records on resume).
+    evaluation sizes in effect, the iterations, the candidates per iteration
+    (``--batch``), and each method's random stream and ``--set`` options
+    (:mod:`experiments.provenance` compares records on resume; a record from before a
+    field existed is read with that field's old meaning, :func:`recorded_settings`).
     Chunking, progress, executors and the watchdog do not change a number and are
     not part of it.
     """
@@ -65,6 +68,7 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
                 "episode_length": evaluation.episode_length or task.episode_length,
             },
             "iterations": config.iterations,
+            "batch": config.batch,
             "initial_design": {"num_initial": config.num_initial, "kind": config.initial_design},
             "methods": {
                 m: {"id": optim.NAMES.index(m), "options": config.method_options(m)}
@@ -72,6 +76,16 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
             },
         }
     )
+
+
+# fields added to the settings record later, and the value every older record meant
+_BEFORE = {"batch": 1}
+
+
+def recorded_settings(record: dict) -> dict:
+    """A stored settings record, with the fields it predates at the value they had then
+    (:data:`_BEFORE`: a record without ``batch`` was made with one candidate per iteration)."""
+    return {**_BEFORE, **record} if record else record
 
 
 def code_record() -> dict:
@@ -105,15 +119,24 @@ def check_finished_cells(config: SweepConfig, out_dir: Path) -> None:
                 path = results.cell_path(out_dir, system, method, seed)
                 if not path.exists():
                     continue
-                results.read_cell(path, system, method, seed, config.iterations)
                 record = results.read_settings(path)
-                found = provenance.differences(record.get("settings", {}), expected)
+                recorded = recorded_settings(record.get("settings", {}))
+                found = provenance.differences(recorded, expected)
                 if found:
                     raise results.ResultsError(
                         f"{path}: computed under other settings than this run's: "
                         f"{'; '.join(found)}. Rerun with the settings it was made with, "
                         "use another --out, or delete the cell to recompute it"
                     )
+                results.read_cell(
+                    path,
+                    system,
+                    method,
+                    seed,
+                    config.iterations,
+                    config.design_size(),
+                    config.batch,
+                )
                 if record.get("code", {}).get("amppi_sha256") != provenance.code_fingerprint():
                     other_code.append(path)
     if other_code:
@@ -150,7 +173,7 @@ def resume_from(config: SweepConfig, group: Group, out_dir: Path) -> dict | None
     manifest = checkpoint.read_manifest(path)
     methods, seeds = tuple(manifest["methods"]), tuple(manifest["seeds"])
     shared = [m for m in methods if m in group.methods]
-    recorded = dict(manifest["settings"])
+    recorded = recorded_settings(dict(manifest["settings"]))
     recorded["methods"] = {m: v for m, v in recorded["methods"].items() if m in shared}
     found = provenance.differences(recorded, settings(config, group.system, shared))
     if manifest["code"]["amppi_sha256"] != provenance.code_fingerprint():

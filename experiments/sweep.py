@@ -15,6 +15,13 @@ refuses (naming the fields) a cell or checkpoint made under other settings
 ``figure3.png``, ``table2.md`` and ``stats.md`` are (re)written from every finished cell
 (:func:`experiments.report.write_outputs`).
 
+``--batch Q`` (beyond the paper, issue 19): after the initial design each method asks
+``Q`` candidates per iteration (:mod:`amppi.optim.batch`) and all ``methods x Q`` are
+evaluated in one batched call. ``--iterations`` and ``--chunk-iterations`` count
+iterations; a cell has one row per evaluation, each with its ``iteration`` and
+``batch_index`` (:mod:`experiments.results`), and the settings record holds ``batch``,
+so a cell or checkpoint of another ``--batch`` is refused naming it.
+
 Every method of a seed starts from the same initial design (``--num-initial`` points,
 ``--initial-design uniform`` or ``worst``; see :func:`amppi.loop.make_chunked_run`), so
 the first iterations of Figure 3 coincide across methods.
@@ -166,27 +173,29 @@ class _Budget:
 
 
 def _cell_rows(
-    task, system, method, seed, result: RunResult, m: int, s: int, elapsed
+    task, system, method, seed, result: RunResult, m: int, s: int, elapsed, index
 ) -> list[dict]:
-    """The rows of one (method, seed) cell out of a batched run's result."""
+    """The rows of one (method, seed) cell out of a batched run's result: one per
+    evaluation, ``index`` its ``(iteration, batch_index)``, ``elapsed`` per iteration."""
     x = np.asarray(result.x[s, m])
     named = task.named_values(jnp.asarray(x))
     phi, psi = ({k: np.asarray(v) for k, v in named[c].items()} for c in ("phi", "psi"))
     rows = []
-    for t in range(x.shape[0]):
+    for r, (t, j) in enumerate(index):
         rows.append(
             {
                 "system": system,
                 "method": method,
                 "seed": seed,
                 "iteration": t,
-                "g": float(result.g[s, m, t]),
-                "g_std": float(result.g_std[s, m, t]),
-                "x": json.dumps([float(v) for v in x[t]]),
-                "phi": json.dumps({k: float(v[t]) for k, v in phi.items()}),
-                "psi": json.dumps({k: float(v[t]) for k, v in psi.items()}),
-                "nonfinite_rollouts": int(result.nonfinite_rollouts[s, m, t]),
-                "kept_plan_steps": int(result.kept_plan_steps[s, m, t]),
+                "batch_index": j,
+                "g": float(result.g[s, m, r]),
+                "g_std": float(result.g_std[s, m, r]),
+                "x": json.dumps([float(v) for v in x[r]]),
+                "phi": json.dumps({k: float(v[r]) for k, v in phi.items()}),
+                "psi": json.dumps({k: float(v[r]) for k, v in psi.items()}),
+                "nonfinite_rollouts": int(result.nonfinite_rollouts[s, m, r]),
+                "kept_plan_steps": int(result.kept_plan_steps[s, m, r]),
                 "elapsed_s": float(elapsed[t]),
             }
         )
@@ -207,7 +216,7 @@ def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str], progr
     """The :class:`~amppi.loop.ChunkedRun` of ``methods`` in lock-step on ``system``."""
     task = config.task(system)
     optimisers = [
-        optim.make(m, task.space.ndim, config.iterations, **config.factory_options(m))
+        optim.make(m, task.space.ndim, config.evaluations(), **config.factory_options(m))
         for m in methods
     ]
     return make_chunked_run(
@@ -219,6 +228,7 @@ def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str], progr
         progress,
         config.num_initial,
         config.initial_design,
+        config.batch,
     )
 
 
@@ -231,12 +241,14 @@ def _write_cells(
     history: RunResult,
     elapsed: np.ndarray,
 ) -> None:
-    """Write the group's cells out of the run's ``(seeds, methods, n, ...)`` history."""
+    """Write the group's cells out of the run's ``(seeds, methods, evaluations, ...)``
+    history, ``elapsed`` ``(iterations,)``."""
     task = config.task(group.system)
+    index = results.row_index(config.iterations, config.design_size(), config.batch)
     for m, method in enumerate(methods):
         for s, seed in enumerate(seeds):
             if (method, seed) in group.cells:
-                rows = _cell_rows(task, group.system, method, seed, history, m, s, elapsed)
+                rows = _cell_rows(task, group.system, method, seed, history, m, s, elapsed, index)
                 results.write_cell(
                     results.cell_path(out_dir, group.system, method, seed),
                     rows,
@@ -296,7 +308,8 @@ def run_group(
         if manifest is None
         else (tuple(manifest["methods"]), tuple(manifest["seeds"]))
     )
-    label = f"{group.system} ({len(methods)} methods x {len(seeds)} seeds)"
+    batch = f", {config.batch} candidates per iteration" if config.batch > 1 else ""
+    label = f"{group.system} ({len(methods)} methods x {len(seeds)} seeds{batch})"
     progress = _Progress(config.iterations, label, config.progress)
     chunks = _chunked_run(config, group.system, methods, progress)
     mesh = sharding.local_mesh()
@@ -312,7 +325,7 @@ def run_group(
     }
 
     def save(carry, history, elapsed) -> None:
-        done = history.g.shape[2]
+        done = len(elapsed)  # iterations; the history holds their evaluations
         checkpoint.save(
             path, _host(carry, len(seeds)), history, elapsed, record | {"iteration": done}
         )
@@ -328,7 +341,7 @@ def run_group(
         compile_s = 0.0
         resumed_at = float(elapsed[-1]) if len(elapsed) else 0.0
     pause = time.perf_counter()
-    done = history.g.shape[2]
+    done = len(elapsed)
     sizes = _chunk_sizes(config.iterations - done, config.chunk_iterations)
     compiled = {
         n: jax.jit(sharding.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
@@ -409,7 +422,9 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
     )
     for timing in executors.run(config.executor, work, groups, config.address, config.progress):
         timings.setdefault(timing["system"], []).append(timing)
-    rows = results.merge_cells(out_dir, cells, config.iterations)
+    rows = results.merge_cells(
+        out_dir, cells, config.iterations, config.design_size(), config.batch
+    )
     manifest = {
         "config": asdict(config),
         "versions": machine.versions(),

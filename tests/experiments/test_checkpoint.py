@@ -60,11 +60,26 @@ def test_a_checkpoint_under_other_settings_or_methods_is_refused_naming_the_diff
         (dict(episode_length=12), r"evaluation\.episode_length: 15 there, 12 now"),
         (dict(methods=("random", "cmaes")), r"\['random'\] x seeds \[0, 1\] there, \['random', "),
         (dict(seeds=3), r"x seeds \[0, 1\] there, \['random'\] x \[0, 1, 2\] now"),
+        (dict(batch=2), r"batch: 1 there, 2 now"),
     ]
     for changes, message in refusals:
         with pytest.raises(checkpoint.CheckpointError, match=message):
             run_sweep(SweepConfig(**{**STOPPING, **changes}, out=str(tmp_path)))
         assert checkpoint_file(tmp_path).read_bytes() == stored  # left as it was
+
+
+def test_a_batched_sweep_writes_a_row_per_evaluation(tmp_path):
+    rows = run_sweep(SweepConfig(**TINY, batch=2, out=str(tmp_path)))
+    assert len(rows) == 2 * (1 + 2 * 2)  # seeds x (the design's 1, then 2 per iteration)
+    for seed in (0, 1):
+        cell = [r for r in rows if r["seed"] == seed]
+        assert [(r["iteration"], r["batch_index"]) for r in cell] == [
+            (0, 0), (1, 0), (1, 1), (2, 0), (2, 1)
+        ]  # fmt: skip
+        assert cell[1]["elapsed_s"] == cell[2]["elapsed_s"] < cell[3]["elapsed_s"]
+        assert cell[1]["x"] != cell[2]["x"]  # two candidates, not one twice
+    assert results.read_results(tmp_path / "results.csv") == rows
+    assert "(q = 2)" in (tmp_path / "stats.md").read_text()
 
 
 def test_a_truncated_checkpoint_is_reported_not_restarted(tmp_path):
@@ -110,6 +125,7 @@ def test_a_finished_cell_under_other_settings_is_refused_naming_the_field(tmp_pa
     for changes, message in [
         (dict(num_episodes=3), r"seed0.csv: computed under other settings .*num_episodes: 2 there"),
         (dict(horizon=4), r"evaluation\.horizon: 10 there, 4 now"),
+        (dict(batch=3), r"seed0.csv: computed under other settings .*batch: 1 there, 3 now"),
     ]:
         with pytest.raises(results.ResultsError, match=message):
             run_sweep(SweepConfig(**{**TINY, **changes}, out=str(tmp_path)))

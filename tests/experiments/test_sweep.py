@@ -80,6 +80,8 @@ def test_corrupt_cell_is_reported_not_dropped(tmp_path):
         ),
         (["--methods", "cmaes", "--set", "cmaes.sigma=1"], "unknown option 'sigma'"),
         (["--chunk-iterations", "0"], "--chunk-iterations must be an integer >= 1"),
+        (["--batch", "0"], "--batch must be an integer >= 1, got 0"),
+        (["--batch", "2.5"], "argument --batch: invalid int value: '2.5'"),
         (["--time-budget", "-1"], "--time-budget must be > 0 seconds"),
         (["--iterations", "4"], "--num-initial must be between 0 and --iterations (4), got 5"),
         (["--num-initial", "-1"], "--num-initial must be between 0 and --iterations"),
