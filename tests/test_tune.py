@@ -79,6 +79,27 @@ def test_pendulum_best_in_ranges_controller_steps_and_new_ranges_do_not_recompil
     assert _in_range(narrow.best["random"].phi["temperature"], (1.0, 2.0))
 
 
+def test_a_batch_of_two_gives_a_row_per_evaluation_and_the_best_over_them():
+    result = amppi.tune("pendulum", "random", num_initial=1, batch=2, progress=False, **TINY)
+    assert result.history.g.shape == (1, 1, 1 + 2 * 2) and result.batch == 2
+    assert result.iteration.tolist() == [0, 1, 1, 2, 2]
+    g = result.history.g[0, 0]
+    best = result.best["random"]
+    assert best.g == np.max(g) and best.iteration == result.iteration[best.evaluation]
+    np.testing.assert_array_equal(best.x, result.history.x[0, 0, best.evaluation])
+    assert not np.array_equal(result.history.x[0, 0, 1], result.history.x[0, 0, 2])
+    running = np.maximum.accumulate(g)
+    np.testing.assert_array_equal(result.best_so_far("evaluation")[0, 0], running)
+    np.testing.assert_array_equal(result.best_so_far()[0, 0], running[[0, 2, 4]])
+    assert "3 iterations (2 candidates each, 5 evaluations)" in result.summary()
+
+
+@pytest.mark.parametrize("batch", [0, -1, 2.0, True, "2"])
+def test_a_bad_batch_is_named(batch):
+    with pytest.raises(ValueError, match=r"batch must be an int >= 1, got "):
+        amppi.tune("pendulum", "random", batch=batch)
+
+
 def test_import_amppi_is_light_and_tune_is_callable():
     code = "import sys, amppi; assert not {'jax', 'amppi.tuning'} & set(sys.modules)"
     subprocess.run([sys.executable, "-c", code], check=True)

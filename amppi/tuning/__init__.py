@@ -49,11 +49,18 @@ from amppi.loop import (
     EvalConfig,
     RunResult,
     design_size,
+    evaluations,
     make_chunked_run,
 )
 from amppi.optim import registry
 from amppi.optim.base import Optimiser
-from amppi.tuning.result import TunedController, TunedPoint, TuneResult, best_point
+from amppi.tuning.result import (
+    TunedController,
+    TunedPoint,
+    TuneResult,
+    best_point,
+    row_iterations,
+)
 from amppi.tuning.tasks import (
     _DEFAULT_NUM_INITIAL,
     _static_part,
@@ -81,6 +88,7 @@ class _RunSpec:
     config: EvalConfig
     num_initial: int
     initial_design: str
+    batch: int = 1
 
 
 class _Progress:
@@ -110,8 +118,9 @@ class _Compiled:
         dim = len(spec.log)
         design = design_size(spec.num_initial, spec.initial_design)
         shared = {"num_initial": design} if spec.num_initial > 0 else {}
+        budget = evaluations(spec.iterations, design, spec.batch)
         self.optimisers = [
-            factory(dim, spec.iterations, **{**dict(options), **shared})
+            factory(dim, budget, **{**dict(options), **shared})
             for (_, factory, _), options in zip(spec.methods, spec.options, strict=True)
         ]
         self.design_size = design
@@ -141,6 +150,7 @@ class _Compiled:
             self._on_iteration,
             spec.num_initial,
             spec.initial_design,
+            spec.batch,
         )
 
     def _init(self, values: _Values, keys: Array):
@@ -205,10 +215,11 @@ def _options(
     methods: tuple[tuple[str, OptimiserFactory, int], ...],
     options: Mapping[str, Mapping[str, Any]] | None,
     dim: int,
-    iterations: int,
+    budget: int,
     shared: dict[str, int],
 ) -> tuple[tuple[tuple[str, Any], ...], ...]:
-    """Each method's options as sorted pairs, checked by building it once."""
+    """Each method's options as sorted pairs, checked by building it once (with
+    ``budget`` evaluations)."""
     options = dict(options or {})
     names = [name for name, _, _ in methods]
     stray = sorted(set(options) - set(names))
@@ -231,9 +242,9 @@ def _options(
             ) from None
         try:
             if name in registry.NAMES:
-                registry.make(name, dim, iterations, **given, **shared)
+                registry.make(name, dim, budget, **given, **shared)
             else:
-                factory(dim, iterations, **given, **shared)
+                factory(dim, budget, **given, **shared)
         except (TypeError, ValueError) as error:
             raise ValueError(f"options[{name!r}]: {error}") from None
         out.append(pairs)
@@ -254,6 +265,7 @@ def tune(
     num_initial: int | None = None,
     initial_design: str = "uniform",
     chunk_iterations: int | None = None,
+    batch: int = 1,
     progress: bool = True,
     **task_fields: Any,
 ) -> TuneResult:
@@ -274,7 +286,8 @@ def tune(
             may be a ``(name, factory)`` pair for an optimiser of your own, where
             ``factory(dim, budget, *, num_initial=..., **options) -> Optimiser``
             (:mod:`amppi.optim.base`).
-        iterations: n, evaluations per method and seed (the initial design included).
+        iterations: n, iterations per method and seed (the initial design included);
+            with ``batch=1``, its evaluations.
         seeds: a count (seeds ``0 .. seeds-1``) or the seeds themselves; seed ``s``
             runs from ``jax.random.key(s)`` as in the sweep.
         options: method name -> its factory's keyword options
@@ -289,12 +302,18 @@ def tune(
         initial_design: ``"uniform"`` or ``"worst"`` (the paper's Figure 3 start).
         chunk_iterations: iterations per compiled chunk; ``None``: one chunk. Chunks
             bound the time between host returns (two compiled shapes at most).
+        batch: ``q``, the candidates each method asks per iteration after the
+            initial design (beyond the paper; :mod:`amppi.optim.batch`), all
+            ``methods x q`` evaluated in one batched call; the history then has one
+            row per evaluation (:attr:`TuneResult.iteration` gives each row's
+            iteration). ``1``: Algorithm 3, one candidate per iteration.
         progress: show a tqdm bar of iterations on stderr.
         **task_fields: :class:`~amppi.envs.Task` fields (see :func:`as_task`).
 
     Returns:
         A :class:`TuneResult`: ``best[method]`` the best (phi, psi) by name,
-        ``history`` ``(methods, seeds, iterations, ...)`` arrays and
+        ``history`` ``(methods, seeds, evaluations, ...)`` arrays (evaluations =
+        iterations with ``batch=1``; :func:`amppi.loop.evaluations`) and
         ``controller(method)`` the tuned MPPI.
 
     Raises:
@@ -343,6 +362,8 @@ def tune(
             f"num_initial: the initial design takes {design} iterations, more than "
             f"iterations={iterations}"
         )
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ValueError(f"batch must be an int >= 1, got {batch!r}")
     if chunk_iterations is not None and (
         isinstance(chunk_iterations, bool)
         or not isinstance(chunk_iterations, int)
@@ -356,11 +377,12 @@ def tune(
         task=_static_part(task),
         log=log,
         methods=chosen,
-        options=_options(chosen, options, len(log), iterations, shared),
+        options=_options(chosen, options, len(log), evaluations(iterations, design, batch), shared),
         iterations=iterations,
         config=config,
         num_initial=num_initial,
         initial_design=initial_design,
+        batch=batch,
     )
     compiled = _compiled(spec)
     values = _values(task)
@@ -371,7 +393,8 @@ def tune(
     chunk_sizes = [n for n in chunk_sizes if n > 0]
 
     names = tuple(name for name, _, _ in chosen)
-    label = f"tune {task.name} ({len(names)} methods x {len(seed_list)} seeds)"
+    per = f", {batch} candidates per iteration" if batch > 1 else ""
+    label = f"tune {task.name} ({len(names)} methods x {len(seed_list)} seeds{per})"
     compiled.progress = _Progress(iterations, label, progress)
     clock = {"compile": 0.0, "run": 0.0}
 
@@ -401,7 +424,11 @@ def tune(
     history = RunResult(
         *(np.swapaxes(np.concatenate(leaves, axis=2), 0, 1) for leaves in zip(*parts, strict=True))
     )
-    best = {name: best_point(task, name, history, seed_list, m) for m, name in enumerate(names)}
+    row_iteration = row_iterations(history.g.shape[-1], design, batch)
+    best = {
+        name: best_point(task, name, history, seed_list, m, row_iteration)
+        for m, name in enumerate(names)
+    }
     return TuneResult(
         task=task,
         methods=names,
@@ -411,4 +438,6 @@ def tune(
         best=types.MappingProxyType(best),
         compile_s=clock["compile"],
         run_s=clock["run"],
+        batch=batch,
+        design_size=design,
     )

@@ -21,7 +21,16 @@ from amppi.loop import (
     make_controller,
 )
 
-__all__ = ["TuneResult", "TunedController", "TunedPoint", "best_point"]
+__all__ = ["TuneResult", "TunedController", "TunedPoint", "best_point", "row_iterations"]
+
+
+def row_iterations(rows: int, design: int = 0, batch: int = 1) -> np.ndarray:
+    """``(rows,)`` the iteration of each history row: the ``design`` rows one per
+    iteration, then ``batch`` rows per iteration (:func:`amppi.loop.make_chunked_run`)."""
+    r = np.arange(rows)
+    if batch == 1:
+        return r
+    return np.where(r < design, r, design + (r - design) // batch)
 
 
 class TunedController(NamedTuple):
@@ -65,6 +74,8 @@ class TunedPoint:
             reward (NaN when every evaluation failed).
         g_std: the std of those episode returns.
         seed, iteration: where it was found.
+        evaluation: its row in the history, ``history.x[m, s, evaluation]`` (the
+            iteration itself with one candidate per iteration).
         x: ``(d,)`` the point in the unit cube.
         phi: ``{"temperature", "noise_std"}`` as floats.
         psi: ``{"<theta>_mean", "<theta>_std", ...}`` per uncertain parameter, as floats.
@@ -82,6 +93,7 @@ class TunedPoint:
     x: np.ndarray
     phi: Mapping[str, float]
     psi: Mapping[str, float]
+    evaluation: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,12 +106,15 @@ class TuneResult:
         seeds: the ``seeds`` seeds, in the order of its second axis.
         config: the evaluation sizes used (K, T, n_e, n_s; none left ``None``).
         history: a :class:`~amppi.loop.RunResult` of NumPy arrays, ``(methods, seeds,
-            iterations, ...)``: ``x`` ``(..., d)`` the unit-cube candidates, ``g`` and
-            ``g_std`` the objective and the std of its episode returns,
-            ``nonfinite_rollouts`` and ``kept_plan_steps`` MPPI's diagnostics.
+            evaluations, ...)``, one row per evaluation (one per iteration at ``batch``
+            1; :attr:`iteration` gives each row's): ``x`` ``(..., d)`` the unit-cube
+            candidates, ``g`` and ``g_std`` the objective and the std of its episode
+            returns, ``nonfinite_rollouts`` and ``kept_plan_steps`` MPPI's diagnostics.
         best: method name -> its :class:`TunedPoint`.
         compile_s: seconds spent compiling in this call (0 when cached).
         run_s: seconds spent running the compiled chunks.
+        batch: the candidates each method asked per iteration after the design.
+        design_size: the iterations of the shared initial design (one row each).
 
     Example:
         >>> result = amppi.tune("pendulum", "random", iterations=10)
@@ -117,6 +132,13 @@ class TuneResult:
     best: Mapping[str, TunedPoint]
     compile_s: float
     run_s: float
+    batch: int = 1
+    design_size: int = 0
+
+    @property
+    def iteration(self) -> np.ndarray:
+        """``(evaluations,)`` the iteration of each history row (``arange`` at batch 1)."""
+        return row_iterations(self.history.g.shape[-1], self.design_size, self.batch)
 
     @property
     def best_method(self) -> str:
@@ -124,11 +146,23 @@ class TuneResult:
         values = [self.best[m].g for m in self.methods]
         return self.methods[int(np.argmax(np.nan_to_num(values, nan=-np.inf)))]
 
-    def best_so_far(self) -> np.ndarray:
-        """``(methods, seeds, iterations)`` the running maximum of finite g (Figure 3's curve);
-        ``-inf`` before the first finite value."""
+    def best_so_far(self, against: str = "iteration") -> np.ndarray:
+        """The running maximum of finite g; ``-inf`` before the first finite value.
+
+        Args:
+            against: ``"iteration"``: ``(methods, seeds, iterations)``, at each
+                iteration the best over every evaluation up to and including it;
+                ``"evaluation"``: ``(methods, seeds, evaluations)``, after each
+                evaluation. The same with one candidate per iteration.
+        """
+        if against not in ("iteration", "evaluation"):
+            raise ValueError(f"against must be 'iteration' or 'evaluation', got {against!r}")
         finite = np.where(np.isfinite(self.history.g), self.history.g, -np.inf)
-        return np.maximum.accumulate(finite, axis=-1)
+        best = np.maximum.accumulate(finite, axis=-1)
+        if against == "evaluation" or self.batch == 1:
+            return best
+        last = np.flatnonzero(np.diff(self.iteration, append=np.inf) != 0)
+        return best[..., last]
 
     def controller(
         self,
@@ -169,9 +203,12 @@ class TuneResult:
 
     def summary(self) -> str:
         """One line per method: its best g (and episode std), phi and psi by name."""
+        rows = self.history.g.shape[-1]
+        iterations = int(self.iteration[-1]) + 1 if rows else 0
+        per = f" ({self.batch} candidates each, {rows} evaluations)" if self.batch > 1 else ""
         lines = [
-            f"{self.task.name}: {len(self.seeds)} seed(s) x {self.history.g.shape[-1]} "
-            f"iterations, K={self.config.num_samples}, T={self.config.horizon}, "
+            f"{self.task.name}: {len(self.seeds)} seed(s) x {iterations} "
+            f"iterations{per}, K={self.config.num_samples}, T={self.config.horizon}, "
             f"n_e={self.config.num_episodes}, n_s={self.config.episode_length}"
         ]
         for method in self.methods:
@@ -185,9 +222,16 @@ class TuneResult:
 
 
 def best_point(
-    task: Task, name: str, history: RunResult, seeds: tuple[int, ...], m: int
+    task: Task,
+    name: str,
+    history: RunResult,
+    seeds: tuple[int, ...],
+    m: int,
+    iteration: np.ndarray | None = None,
 ) -> TunedPoint:
-    """The best finite g of method ``m`` over its seeds and iterations, decoded by name."""
+    """The best finite g of method ``m`` over its seeds and evaluations, decoded by name;
+    ``iteration``: ``(evaluations,)`` each row's iteration (``None``: row ``t`` is
+    iteration ``t``)."""
     g = history.g[m]
     finite = np.isfinite(g)
     if not finite.any():
@@ -203,8 +247,9 @@ def best_point(
         g=float(g[s, t]),
         g_std=float(history.g_std[m, s, t]),
         seed=seeds[int(s)],
-        iteration=int(t),
+        iteration=int(t if iteration is None else iteration[t]),
         x=x,
         phi=types.MappingProxyType(phi),
         psi=types.MappingProxyType(psi),
+        evaluation=int(t),
     )
