@@ -14,7 +14,7 @@ coordinates lie on the cube's faces (within 1e-3), its distance to the nearest e
 point and to the best observed point, and the UCB at the returned point beside a check
 maximiser's (65536 uniform points + L-BFGS from the best 32) and the best observed
 point's; then a summary line. Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only;
-the UCB columns assume the UCB acquisition.
+with ``acquisition=logei`` the UCB columns show log EI.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from amppi.optim import make  # noqa: E402
-from amppi.optim.gp import _homoscedastic_posterior  # noqa: E402
+from amppi.optim.gp import _homoscedastic_posterior, log_expected_improvement  # noqa: E402
 from amppi.optim.gp_model import (  # noqa: E402
     KERNELS,
     LENGTHSCALE_BOUNDS,
@@ -74,8 +74,12 @@ def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float)
         y, mask = standardise(state.obs)
         post = _homoscedastic_posterior(state.obs.x, y, mask, state.hyper, kernel)
 
-        def ucb(p):
+        best_y = jnp.max(jnp.where(mask, y, -jnp.inf))
+
+        def ucb(p):  # the method's acquisition: UCB, or log EI with acquisition=logei
             mean, var = predict(post, p, kernel)
+            if options.get("acquisition") == "logei":
+                return log_expected_improvement(mean, var, best_y)
             return mean + delta * jnp.sqrt(var)
 
         check = jax.random.uniform(jax.random.key(99), (65536, dim))

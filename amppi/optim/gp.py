@@ -8,11 +8,13 @@ points are known; uniform points before) does:
    then and kept for the rest of the run (``refit="once"``, the paper's protocol of
    fitting on pre-collected evaluations);
 2. **acquisition**: ``UCB(x) = mu(x) + delta sigma(x)`` with the paper's ``delta = 3`` on
-   the latent function's posterior (noise excluded) in standardised units;
+   the latent function's posterior (noise excluded) in standardised units, or, as an
+   option (``acquisition="logei"``), the log expected improvement over the best
+   standardised observation (:func:`log_expected_improvement`, Optuna's acquisition);
 3. **maximisation**: ``acq_samples`` points of the cube (uniform, or a randomly shifted
    scrambled Sobol set) are scored; L-BFGS (:func:`amppi.optim.lbfgs.maximise_on_cube`)
    starts from the best observed point and from ``acq_restarts - 1`` of the scored
-   points (the best ones, or the best and a roulette draw by ``exp(UCB - max UCB)``).
+   points (the best ones, or the best and a roulette draw by ``exp(acq - max acq)``).
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ from amppi.optim.gp_model import (
 from amppi.optim.lbfgs import maximise_on_cube
 
 __all__ = [
+    "ACQUISITIONS",
     "ACQ_SAMPLERS",
     "ACQ_STARTS",
     "MAP_OPTIONS",
@@ -65,11 +68,13 @@ __all__ = [
     "make_gp_hetero_map",
     "make_gp_homo",
     "make_gp_homo_map",
+    "log_expected_improvement",
     "map_variant",
     "model_keys",
 ]
 
 REFITS = ("always", "once")
+ACQUISITIONS = ("ucb", "logei")
 ACQ_SAMPLERS = ("uniform", "sobol")
 ACQ_STARTS = ("top", "roulette")
 
@@ -114,6 +119,37 @@ def _check_choice(name: str, value: object, choices: tuple[str, ...]) -> None:
         raise ValueError(f"{name} must be one of {', '.join(choices)}, got {value!r}")
 
 
+# log EI's asymptotic branch below this z (Ament et al. 2023, Eq. 9, as a series).
+_LOGEI_SERIES_BELOW = -8.0
+
+
+def log_expected_improvement(
+    mean: Float[Array, "*b"], var: Float[Array, "*b"], best: Float[Array, ""]
+) -> Float[Array, "*b"]:
+    """``log E[max(f - best, 0)]`` for ``f ~ N(mean, var)``: log EI, finite far below ``best``.
+
+    ``EI = sigma h(z)`` with ``z = (mean - best) / sigma`` and ``h(z) = phi(z) + z Phi(z)``
+    (Jones et al. 1998). ``log h`` is computed directly for ``z >= -8`` and for lower ``z``
+    from the asymptotic series ``h(z) = phi(z) z^-2 (1 - 3 z^-2 + 15 z^-4 - 105 z^-6 +
+    945 z^-8 ...)`` (relative error about 1e-5 at ``z = -8``, less below), so that, as in
+    Ament et al. 2023's logEI (Optuna's ``GPSampler``), it neither underflows in float32
+    nor loses its gradient where EI is tiny.
+    """
+    sd = jnp.sqrt(var)
+    z = (mean - best) / sd
+    # Each branch sees only its own side of the switch, so neither makes a NaN gradient.
+    z_direct = jnp.maximum(z, _LOGEI_SERIES_BELOW)
+    direct = jnp.log(
+        jnp.exp(-0.5 * z_direct**2) / math.sqrt(2.0 * math.pi)
+        + z_direct * jax.scipy.special.ndtr(z_direct)
+    )
+    z_tail = jnp.minimum(z, _LOGEI_SERIES_BELOW)
+    inv2 = z_tail**-2
+    series = 1.0 + inv2 * (-3.0 + inv2 * (15.0 + inv2 * (-105.0 + 945.0 * inv2)))
+    tail = -0.5 * z_tail**2 - 0.5 * math.log(2.0 * math.pi) + jnp.log(inv2 * series)
+    return jnp.log(sd) + jnp.where(z >= _LOGEI_SERIES_BELOW, direct, tail)
+
+
 def model_keys(key: Array) -> tuple[Array, Array, Array, Array]:
     """The keys of one model ask: ``(fit, svi, candidates, roulette)``.
 
@@ -146,6 +182,7 @@ def _make_gp(
     *,
     num_initial: int,
     delta: float,
+    acquisition: str,
     refit: str,
     acq_sampler: str,
     acq_samples: int,
@@ -156,6 +193,7 @@ def _make_gp(
     """GP-BO over :class:`GPState` with ``model``; options as in :func:`make_gp_homo`."""
     check_sizes(dim, budget, num_initial)
     _check_float("delta", delta, strict=False)
+    _check_choice("acquisition", acquisition, ACQUISITIONS)
     _check_choice("refit", refit, REFITS)
     _check_choice("acq_sampler", acq_sampler, ACQ_SAMPLERS)
     _check_choice("acq_starts", acq_starts, ACQ_STARTS)
@@ -184,7 +222,7 @@ def _make_gp(
     def choose_starts(key: Array, scores: Float[Array, " m"]) -> Array:
         if acq_starts == "top":
             return jax.lax.top_k(scores, acq_restarts - 1)[1]
-        # The best point, then a roulette draw without replacement by exp(UCB - max UCB)
+        # The best point, then a roulette draw without replacement by exp(acq - max acq)
         # (Optuna's optim_mixed.optimize_acqf_mixed).
         best = jnp.argmax(scores)
         logits = jnp.where(jnp.arange(acq_samples) == best, -jnp.inf, scores)
@@ -216,15 +254,18 @@ def _make_gp(
             state = jax.lax.cond(jnp.asarray(state.fitted), lambda: state, fit)
         post = model.condition(x, y, mask, state)
 
-        def ucb(points):
+        best = jnp.argmax(jnp.where(mask, y, -jnp.inf))
+
+        def acq(points):
             mean, var = predict(post, points, kernel)
+            if acquisition == "logei":
+                return log_expected_improvement(mean, var, y[best])
             return mean + delta * jnp.sqrt(var)
 
         raw = candidates(key_raw)
-        chosen = choose_starts(key_starts, ucb(raw))
-        best_observed = x[jnp.argmax(jnp.where(mask, y, -jnp.inf))]
-        starts = jnp.concatenate([best_observed[None], raw[chosen]])
-        point, _ = maximise_on_cube(lambda p: ucb(p[None])[0], starts, acq_steps)
+        chosen = choose_starts(key_starts, acq(raw))
+        starts = jnp.concatenate([x[best][None], raw[chosen]])
+        point, _ = maximise_on_cube(lambda p: acq(p[None])[0], starts, acq_steps)
         return point, state
 
     def ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
@@ -262,6 +303,7 @@ def make_gp_homo(
     *,
     num_initial: int = 5,
     delta: float = 3.0,
+    acquisition: str = "ucb",
     kernel: str = "se",
     hyper_prior: str = "flat",
     refit: str = "always",
@@ -291,6 +333,8 @@ def make_gp_homo(
         budget: number of evaluations, the capacity of the observation buffer.
         num_initial: uniform random points before the GP is used.
         delta: the UCB balance factor (the paper's 3).
+        acquisition: ``"ucb"`` (the paper's) or ``"logei"`` (log expected improvement,
+            :func:`log_expected_improvement`; ``delta`` is then unused).
         kernel: ``"se"`` (the paper's squared exponential) or ``"matern52"``.
         hyper_prior: ``"flat"`` (bounded maximum marginal likelihood) or
             ``"informative"`` (MAP, :func:`~amppi.optim.gp_model.log_prior`).
@@ -332,6 +376,7 @@ def make_gp_homo(
         None,
         num_initial=num_initial,
         delta=delta,
+        acquisition=acquisition,
         refit=refit,
         acq_sampler=acq_sampler,
         acq_samples=acq_samples,
@@ -347,6 +392,7 @@ def make_gp_hetero(
     *,
     num_initial: int = 5,
     delta: float = 3.0,
+    acquisition: str = "ucb",
     kernel: str = "se",
     hyper_prior: str = "flat",
     refit: str = "always",
@@ -378,6 +424,7 @@ def make_gp_hetero(
         budget: number of evaluations, the capacity of the observation buffer.
         num_initial: uniform random points before the GP is used.
         delta: the UCB balance factor (the paper's 3).
+        acquisition: ``"ucb"`` (the paper's) or ``"logei"``, as for :func:`make_gp_homo`.
         kernel: ``"se"`` (the paper's) or ``"matern52"``.
         hyper_prior: ``"flat"`` or ``"informative"``, for both fits.
         refit: ``"always"`` or ``"once"``, for both fits.
@@ -431,6 +478,7 @@ def make_gp_hetero(
         initial,
         num_initial=num_initial,
         delta=delta,
+        acquisition=acquisition,
         refit=refit,
         acq_sampler=acq_sampler,
         acq_samples=acq_samples,

@@ -140,6 +140,28 @@ def test_model_keys_keep_the_old_split_and_a_distinct_roulette_key():
     assert len({tuple(np.asarray(k).tolist()) for k in keys}) == 4
 
 
+def test_log_expected_improvement_matches_its_closed_form_far_below_the_best():
+    from scipy.special import erfcx
+    from scipy.stats import norm
+
+    z = np.linspace(-40.0, 6.0, 461)
+    # log(phi(z) + z Phi(z)) in float64; for z < 0 through erfcx, which does not underflow.
+    log_h = np.where(
+        z < 0,
+        norm.logpdf(z) + np.log1p(z * np.sqrt(np.pi / 2) * erfcx(-np.minimum(z, 0) / np.sqrt(2))),
+        np.log(norm.pdf(z) + z * norm.cdf(z)),
+    )
+    sd, best = 2.0, 0.5  # EI scales with sd: log EI = log sd + log h((mean - best) / sd)
+    value_and_slope = jax.jit(
+        jax.vmap(jax.value_and_grad(gp.log_expected_improvement), (0, None, None))
+    )
+    got, slope = value_and_slope(
+        jnp.asarray(best + sd * z, jnp.float32), jnp.float32(sd**2), jnp.float32(best)
+    )
+    np.testing.assert_allclose(np.asarray(got), np.log(sd) + log_h, rtol=2e-5, atol=2e-5)
+    assert bool(jnp.all(jnp.isfinite(slope) & (slope > 0)))
+
+
 @pytest.fixture(scope="module")
 def homo_ask():
     opt = gp.make_gp_homo(1, CAPACITY, num_initial=3, kernel="se", refit="once", **SMALL)
@@ -243,6 +265,7 @@ def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
     ("factory", "options", "field"),
     [
         (gp.make_gp_homo, {"delta": -1.0}, "delta"),
+        (gp.make_gp_homo, {"acquisition": "ei"}, "acquisition"),
         (gp.make_gp_homo, {"fit_restarts": 0}, "fit_restarts"),
         (gp.make_gp_homo, {"acq_samples": 4, "acq_restarts": 6}, "acq_restarts"),
         (gp.make_gp_homo, {"num_initial": 11}, "num_initial"),
