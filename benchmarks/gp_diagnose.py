@@ -13,7 +13,8 @@ variance in the same units, ``std^2 / var(told g)``), how many of the asked poin
 coordinates lie on the cube's faces (within 1e-3), its distance to the nearest earlier
 point and to the best observed point, and the UCB at the returned point beside a check
 maximiser's (65536 uniform points + L-BFGS from the best 32) and the best observed
-point's; then a summary line. Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only;
+point's, and what projected Adam ascent from the asked point gains (a maximiser without
+the sine transform, whose gradient vanishes on the faces); then a summary line. Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only;
 with ``acquisition=logei`` the UCB columns show log EI.
 """
 
@@ -41,9 +42,14 @@ from amppi.optim.gp_model import (  # noqa: E402
     standardise,
     unpack_homoscedastic,
 )
+from amppi.optim.acquisition import GradientConfig, maximise_by_gradient  # noqa: E402
 from amppi.optim.lbfgs import maximise_on_cube  # noqa: E402
 from amppi.optim.synthetic import make_scan_run, objective, simple_regret  # noqa: E402
 from benchmarks.optimisers import PROBLEMS, parse_method  # noqa: E402
+
+
+# One uniform start (never the best in practice) and the returned point, 300 Adam steps.
+LOCAL = GradientConfig(num_candidates=1, num_starts=1, num_steps=300, learning_rate=0.005)
 
 
 def _flag(value: float, bounds: tuple[float, float]) -> str:
@@ -87,6 +93,11 @@ def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float)
         starts = check[jax.lax.top_k(scores, 32)[1]]
         best_check, best_value = maximise_on_cube(lambda p: ucb(p[None])[0], starts, 60)
         best_obs = state.obs.x[jnp.argmax(jnp.where(mask, y, -jnp.inf))]
+        # Projected Adam ascent (no sine transform) from the returned point: is it a local
+        # maximum, or did the transform's vanishing gradient at the faces stop it there?
+        local = maximise_by_gradient(
+            jax.random.key(98), LOCAL, lambda p: ucb(p[None])[0], point[None]
+        )
         mean, var = predict(post, point[None], kernel)
         return {
             "ucb_point": ucb(point[None])[0],
@@ -95,13 +106,15 @@ def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float)
             "ucb_check": best_value,
             "ucb_best_obs": ucb(best_obs[None])[0],
             "best_check": best_check,
+            "ucb_local": ucb(local[None])[0],
+            "local": local,
             "best_obs": best_obs,
         }
 
     state = opt.init(init_key)
     print(
         " t  lengthscales                               s2     n2      true | face  near  "
-        "to_best | UCB pt / chk / best_obs   mu,sd at pt | g      best_g"
+        "to_best | UCB pt / chk / best_obs   mu,sd at pt | g      best_g | local gain, faces"
     )
     x_all = np.asarray(xs)
     summary = []
@@ -121,22 +134,37 @@ def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float)
             s2_text = _flag(float(s2), SIGNAL_VAR_BOUNDS)
             n2_text = _flag(float(n2), NOISE_VAR_BOUNDS)
             ucb = f"{info['ucb_point']:.2f} / {info['ucb_check']:.2f} / {info['ucb_best_obs']:.2f}"
+            local_faces = int(np.sum(np.minimum(info["local"], 1 - info["local"]) < 1e-3))
+            local = f"{info['ucb_local'] - info['ucb_point']:+.3f} {local_faces}"
             print(
                 f"{t:2d} "
                 + " ".join(_flag(float(v), LENGTHSCALE_BOUNDS) for v in ls).ljust(42)
                 + f" {s2_text:6s} {n2_text:7s} {true_n2:.3f} | {faces}   {near:.3f} {to_best:.3f}"
                 + f" | {ucb}  {info['mu_point']:+.2f},{info['sd_point']:.2f}"
                 + f" | {float(ys[t]):+.3f} {float(jnp.max(ys[: t + 1])):+.3f}"
+                + f" | {local}"
                 + (f"  (replay drift {drift:.1e})" if drift > 1e-4 else "")
             )
-            summary.append((faces, n2 / true_n2, info["ucb_check"] - info["ucb_point"]))
+            summary.append(
+                (
+                    faces,
+                    n2 / true_n2,
+                    info["ucb_check"] - info["ucb_point"],
+                    info["ucb_local"] - info["ucb_point"],
+                    local_faces,
+                )
+            )
         state = tell(state, xs[t], ys[t])
-    faces, noise_ratio, shortfall = (np.array(c) for c in zip(*summary, strict=True))
+    faces, noise_ratio, shortfall, gain, local_faces = (
+        np.array(c) for c in zip(*summary, strict=True)
+    )
     print(
         f"summary: asks with a coordinate on a face {np.mean(faces > 0):.0%}, mean such "
         f"coordinates {faces.mean():.1f} of {dim}; fitted / true noise variance median "
         f"{np.median(noise_ratio):.3f}; UCB shortfall to the check maximiser: max "
-        f"{shortfall.max():.3f}, asks short by > 0.05: {np.sum(shortfall > 0.05)}"
+        f"{shortfall.max():.3f}, asks short by > 0.05: {np.sum(shortfall > 0.05)}; projected "
+        f"ascent from the ask: gain median {np.median(gain):.3f}, max {gain.max():.3f}, "
+        f"face coordinates {faces.sum()} -> {local_faces.sum()}"
     )
 
 

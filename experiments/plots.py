@@ -44,7 +44,7 @@ def caption(
     if against == "evaluation":
         mean = "(1/t') \u03a3 g_i over the first t' evaluations"
     elif batched:
-        mean = "the mean of g over every evaluation up to and including iteration t'"
+        mean = "(the mean of g over every evaluation up to and including iteration t')"
     else:
         mean = "(1/t') \u03a3 g_i over i \u2264 t'"
     return (
