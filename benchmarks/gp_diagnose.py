@@ -14,8 +14,9 @@ coordinates lie on the cube's faces (within 1e-3), its distance to the nearest e
 point and to the best observed point, and the UCB at the returned point beside a check
 maximiser's (65536 uniform points + L-BFGS from the best 32) and the best observed
 point's, and what projected Adam ascent from the asked point gains (a maximiser without
-the sine transform, whose gradient vanishes on the faces); then a summary line. Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only;
-with ``acquisition=logei`` the UCB columns show log EI.
+the sine transform, whose gradient vanishes on the faces); then a summary line.
+Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only; with ``acquisition=logei``
+the UCB columns show log EI.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from amppi.optim import make  # noqa: E402
+from amppi.optim.acquisition import GradientConfig, maximise_by_gradient  # noqa: E402
 from amppi.optim.gp import _homoscedastic_posterior, log_expected_improvement  # noqa: E402
 from amppi.optim.gp_model import (  # noqa: E402
     KERNELS,
@@ -42,11 +44,9 @@ from amppi.optim.gp_model import (  # noqa: E402
     standardise,
     unpack_homoscedastic,
 )
-from amppi.optim.acquisition import GradientConfig, maximise_by_gradient  # noqa: E402
 from amppi.optim.lbfgs import maximise_on_cube  # noqa: E402
 from amppi.optim.synthetic import make_scan_run, objective, simple_regret  # noqa: E402
 from benchmarks.optimisers import PROBLEMS, parse_method  # noqa: E402
-
 
 # One uniform start (never the best in practice) and the returned point, 300 Adam steps.
 LOCAL = GradientConfig(num_candidates=1, num_starts=1, num_steps=300, learning_rate=0.005)
