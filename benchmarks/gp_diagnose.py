@@ -15,6 +15,7 @@ point and to the best observed point, and the UCB at the returned point beside a
 maximiser's (65536 uniform points + L-BFGS from the best 32) and the best observed
 point's, and what projected Adam ascent from the asked point gains (a maximiser without
 the sine transform, whose gradient vanishes on the faces); then a summary line.
+``--no-replay`` prints only each seed's regret and best observed point.
 Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only; with ``acquisition=logei``
 the UCB columns show log EI.
 """
@@ -58,7 +59,9 @@ def _flag(value: float, bounds: tuple[float, float]) -> str:
     return f"{value:.3g}{'*' if near else ''}"
 
 
-def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float) -> None:
+def diagnose(
+    spec: str, problem_name: str, seed: int, budget: int, delta: float, replay: bool = True
+) -> None:
     problem = PROBLEMS[problem_name]
     dim = problem.box.ndim
     name, options = parse_method(spec)
@@ -67,7 +70,15 @@ def diagnose(spec: str, problem_name: str, seed: int, budget: int, delta: float)
     key = jax.random.split(jax.random.key(0), 10)[seed]  # bench_registry's keys, 10 seeds
     xs, ys = jax.jit(make_scan_run(opt, objective(problem), budget))(key)
     regret = float(simple_regret(problem, xs, ys))
-    print(f"\n== {spec} {problem_name} seed {seed}: regret {regret:.3f}")
+    best = int(jnp.argmax(ys))
+    x_best = np.asarray(xs[best])
+    print(
+        f"\n== {spec} {problem_name} seed {seed}: regret {regret:.3f}; best observed point "
+        f"(ask {best}) {np.array2string(x_best, precision=2, suppress_small=True)}, "
+        f"{int(np.sum(np.minimum(x_best, 1 - x_best) < 1e-3))} of {dim} coordinates on a face"
+    )
+    if not replay:
+        return
 
     # The run's keys (make_scan_run, then GP-BO's ask).
     init_key, key = jax.random.split(key)
@@ -175,9 +186,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[2, 6, 8, 3])
     parser.add_argument("--budget", type=int, default=50)
     parser.add_argument("--delta", type=float, default=3.0, help="the method's UCB delta")
+    parser.add_argument(
+        "--no-replay", action="store_true", help="only each seed's regret and best point"
+    )
     args = parser.parse_args()
     for seed in args.seeds:
-        diagnose(args.method, args.problem, seed, args.budget, args.delta)
+        diagnose(args.method, args.problem, seed, args.budget, args.delta, not args.no_replay)
 
 
 if __name__ == "__main__":
