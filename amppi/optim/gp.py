@@ -334,7 +334,9 @@ def make_gp_homo(
         num_initial: uniform random points before the GP is used.
         delta: the UCB balance factor (the paper's 3).
         acquisition: ``"ucb"`` (the paper's) or ``"logei"`` (log expected improvement,
-            :func:`log_expected_improvement`; ``delta`` is then unused).
+            :func:`log_expected_improvement`; ``delta`` is then unused). Measured on the
+            synthetic benchmarks only (``gp_search.md``, fifth session): with the ``-map``
+            options no better than UCB on Branin or Hartmann6, so not a default.
         kernel: ``"se"`` (the paper's squared exponential) or ``"matern52"``.
         hyper_prior: ``"flat"`` (bounded maximum marginal likelihood) or
             ``"informative"`` (MAP, :func:`~amppi.optim.gp_model.log_prior`).
