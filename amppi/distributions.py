@@ -27,14 +27,31 @@ __all__ = [
 
 
 class GammaParams(NamedTuple):
-    """psi: the mean and std of each of the ``P`` uncertain parameters, both ``(P,)``."""
+    """psi: the mean and std of each of the ``P`` uncertain parameters, both ``(P,)``.
+
+    Eq. (5): MPPI draws one ``theta_k ~ Gamma(psi)`` per rollout. A traced pytree: a
+    new psi never recompiles. Leading batch axes, ``(..., P)``, are allowed where a
+    function vmaps over candidates (:meth:`amppi.envs.Task.decode`).
+
+    Example:
+        >>> import jax
+        >>> psi = GammaParams.create(mean=[1.0, 0.3], std=[0.1, 0.05])  # P = 2
+        >>> psi.mean.shape
+        (2,)
+        >>> sample_theta(jax.random.key(0), psi, num=100).shape  # (K, P)
+        (100, 2)
+    """
 
     mean: Float[Array, " P"]
     std: Float[Array, " P"]
 
     @classmethod
     def create(cls, mean: Sequence[float] | Array, std: Sequence[float] | Array) -> GammaParams:
-        """Validated constructor from concrete values (Python, before any jit)."""
+        """Validated constructor from concrete values (Python, before any jit).
+
+        Raises:
+            ValueError: as :func:`validate_gamma`.
+        """
         validate_gamma(mean, std)
         return cls(
             jnp.atleast_1d(jnp.asarray(mean, float)), jnp.atleast_1d(jnp.asarray(std, float))
@@ -42,7 +59,10 @@ class GammaParams(NamedTuple):
 
 
 def validate_gamma(mean: Sequence[float] | Array, std: Sequence[float] | Array) -> None:
-    """Raise ``ValueError`` naming the entry unless every mean and std is finite and > 0."""
+    """Raise ``ValueError`` naming the entry unless every mean and std is finite and > 0.
+
+    ``mean`` and ``std`` are ``(P,)`` (or scalars) of equal length, else ``ValueError``.
+    """
     means = [float(v) for v in jnp.atleast_1d(jnp.asarray(mean, float))]
     stds = [float(v) for v in jnp.atleast_1d(jnp.asarray(std, float))]
     if len(means) != len(stds):
@@ -54,11 +74,16 @@ def validate_gamma(mean: Sequence[float] | Array, std: Sequence[float] | Array) 
 
 
 def gamma_shape_rate(psi: GammaParams) -> tuple[Float[Array, " P"], Float[Array, " P"]]:
-    """``(alpha, beta) = (mu^2 / sigma^2, mu / sigma^2)`` (paper section 5.2)."""
+    """``(alpha, beta) = (mu^2 / sigma^2, mu / sigma^2)`` (paper section 5.2), each ``(P,)``.
+
+    Shape and rate of the Gamma with mean ``psi.mean`` and std ``psi.std``: its mean is
+    ``alpha / beta = mu`` and its variance ``alpha / beta^2 = sigma^2``.
+    """
     variance = psi.std**2
     return psi.mean**2 / variance, psi.mean / variance
 
 
+#: The ``sampler`` names :func:`sample_theta` (and ``MPPIConfig.theta_sampler``) accept.
 THETA_SAMPLERS = ("jax", "marsaglia-tsang")
 
 
@@ -120,6 +145,18 @@ def sample_theta(
     ``"marsaglia-tsang"``: :func:`standard_gamma_mt`, the same distribution exactly from
     other random numbers, cheaper on a CPU (``benchmarks/RESULTS.md``), not
     reparameterised.
+
+    Args:
+        key: PRNG key.
+        psi: ``(P,)`` mean and std.
+        num: K, the number of draws.
+        sampler: one of :data:`THETA_SAMPLERS`.
+
+    Returns:
+        ``(num, P)`` positive draws, row ``k`` the theta of rollout ``k``.
+
+    Raises:
+        ValueError: an unknown ``sampler``.
     """
     alpha, beta = gamma_shape_rate(psi)
     shape = (num, alpha.shape[0])

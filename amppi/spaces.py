@@ -20,7 +20,12 @@ __all__ = ["Box", "Dim"]
 
 @dataclass(frozen=True)
 class Dim:
-    """One named dimension with bounds ``low < high`` and an optional log scale."""
+    """One named dimension with bounds ``low < high`` and an optional log scale.
+
+    Raises:
+        ValueError: naming the dimension, for an empty name, bounds that are not finite
+            numbers, ``low >= high``, or ``log=True`` with ``low <= 0``.
+    """
 
     name: str
     low: float
@@ -51,7 +56,15 @@ class Dim:
 
 @dataclass(frozen=True)
 class Box:
-    """A product of named intervals; static (hashable), so it may be closed over by jit."""
+    """A product of named intervals; static (hashable), so it may be closed over by jit.
+
+    Example:
+        >>> box = Box((Dim("temperature", 0.01, 100.0, log=True), Dim("noise_std", 1.0, 3.0)))
+        >>> box.decode(jnp.array([0.5, 0.5])).tolist()  # (d,) cube -> values
+        [1.0, 2.0]
+        >>> box.encode(jnp.array([[100.0, 1.0]])).tolist()  # (..., d) values -> cube
+        [[1.0, 0.0]]
+    """
 
     dims: tuple[Dim, ...]
 
@@ -87,10 +100,12 @@ class Box:
 
     @property
     def ndim(self) -> int:
+        """d, the number of dimensions."""
         return len(self.dims)
 
     @property
     def names(self) -> tuple[str, ...]:
+        """The ``d`` dimension names, in order."""
         return tuple(d.name for d in self.dims)
 
     def _scaled_bounds(self) -> tuple[Array, Array, Array]:
@@ -100,14 +115,21 @@ class Box:
         return low, high, log
 
     def decode(self, unit: Float[Array, "... d"]) -> Float[Array, "... d"]:
-        """Map unit-cube points (clipped to ``[0, 1]``) to values in the box."""
+        """Map ``(..., d)`` unit-cube points (clipped to ``[0, 1]``) to ``(..., d)`` values.
+
+        Raises:
+            ValueError: the last axis is not of size ``d``.
+        """
         self._check_last_axis(unit)
         low, high, log = self._scaled_bounds()
         scaled = low + jnp.clip(unit, 0.0, 1.0) * (high - low)
         return jnp.where(log, jnp.exp(scaled), scaled)
 
     def encode(self, values: Float[Array, "... d"]) -> Float[Array, "... d"]:
-        """Map values in the box to the unit cube (the inverse of :meth:`decode`)."""
+        """Map ``(..., d)`` values to ``(..., d)`` unit-cube points (:meth:`decode`'s inverse).
+
+        Values outside the box map outside ``[0, 1]`` (not clipped).
+        """
         self._check_last_axis(values)
         low, high, log = self._scaled_bounds()
         scaled = jnp.where(log, jnp.log(jnp.maximum(values, 1e-300)), values)

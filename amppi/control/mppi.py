@@ -72,6 +72,15 @@ class MPPIConfig:
             (:func:`~amppi.distributions.sample_theta`): ``"jax"`` (``jax.random.gamma``,
             the default every reported run used) or ``"marsaglia-tsang"`` (the same
             distribution exactly, from other random numbers; cheaper on a CPU).
+
+    Raises:
+        ValueError: naming the field, for sizes below 1, bounds of different lengths,
+            non-finite or with low above high, or an unknown ``theta_sampler``.
+
+    Example:
+        >>> config = MPPIConfig(100, 15, action_low=[-2.0], action_high=[2.0])  # K, T
+        >>> config.action_dim, config.action_low
+        (1, (-2.0,))
     """
 
     num_samples: int
@@ -116,13 +125,20 @@ class MPPIConfig:
 
     @property
     def action_dim(self) -> int:
+        """A, the number of action dimensions."""
         return len(self.action_low)
 
 
 class MPPIParams(NamedTuple):
     """Traced hyper-parameters phi: temperature lambda > 0 and noise std sigma_eps > 0.
 
-    ``noise_std`` is a scalar or an ``(A,)`` array (one std per action dimension).
+    ``temperature`` is ``()``; ``noise_std`` is ``()`` or ``(A,)`` (one std per action
+    dimension). Both are traced, so a new phi never recompiles a jitted ``step``.
+
+    Example:
+        >>> params = MPPIParams.create(temperature=1.0, noise_std=[0.5, 2.0])
+        >>> params.temperature.shape, params.noise_std.shape
+        ((), (2,))
     """
 
     temperature: Float[Array, ""]
@@ -130,7 +146,12 @@ class MPPIParams(NamedTuple):
 
     @classmethod
     def create(cls, temperature: float, noise_std: float | Sequence[float]) -> MPPIParams:
-        """Validated constructor from concrete values (Python, before any jit)."""
+        """Validated constructor from concrete values (Python, before any jit).
+
+        Raises:
+            ValueError: naming the field, for a temperature or a noise std that is not
+                finite and > 0.
+        """
         t = float(temperature)
         if not (math.isfinite(t) and t > 0):
             raise ValueError(f"MPPIParams.temperature must be finite and > 0, got {temperature!r}")
@@ -165,7 +186,15 @@ class MPPIInfo(NamedTuple):
 
 
 class Controller(NamedTuple):
-    """``init(key) -> MPPIState`` and ``step(key, cstate, state, params, psi)``."""
+    """An MPPI controller, built by :func:`mppi`: two pure, jittable functions.
+
+    Attributes:
+        init: ``init(key) -> MPPIState``, the first plan ``(T, A)`` (zero action,
+            clipped into the bounds).
+        step: ``step(key, cstate, state, params, psi) -> (action, cstate, info)``: one
+            control step from the observed ``state``, the action ``(A,)``, the shifted
+            plan and :class:`MPPIInfo`.
+    """
 
     init: Callable[[Array], MPPIState]
     step: Callable[
@@ -276,6 +305,25 @@ def mppi(
         PRNG key, the controller state, the observed true system state, phi as
         :class:`MPPIParams` and psi as :class:`GammaParams`; it returns the action
         ``(A,)`` to apply, the next controller state and :class:`MPPIInfo`.
+
+    Example (the pendulum's model, rod length ``theta = (l,)``; ``amppi.loop.
+    make_controller(task)`` builds the same from a :class:`~amppi.envs.Task`)::
+
+        import jax, jax.numpy as jnp
+        from amppi.control import MPPIConfig, MPPIParams, mppi
+        from amppi.distributions import GammaParams
+        from amppi.envs import make
+
+        env = make("pendulum").env
+        config = MPPIConfig(num_samples=100, horizon=15, action_low=[-2.0], action_high=[2.0])
+        ctrl = mppi(env.step, lambda s, a, th: -env.reward(s, a, th), config)
+        step = jax.jit(ctrl.step)  # compiled once; new params and psi do not recompile
+        cstate = ctrl.init(jax.random.key(0))
+        params = MPPIParams.create(temperature=1.0, noise_std=2.0)
+        psi = GammaParams.create(mean=[1.0], std=[0.05])  # theta_k ~ Gamma (Eq. 5)
+        state = jnp.array([jnp.pi, 0.0])  # observed (th, thdot)
+        action, cstate, info = step(jax.random.key(1), cstate, state, params, psi)
+        action.shape, cstate.nominal.shape, info.weights.shape  # (1,), (15, 1), (100,)
     """
     low = jnp.asarray(config.action_low)
     high = jnp.asarray(config.action_high)

@@ -16,8 +16,9 @@ _MODULES = {
     "fetch_reach": "fetch_reach",
     "panda_reach": "panda_reach",
 }
+#: The systems :func:`make` builds, by name (the pendulum needs no MuJoCo).
 NAMES = tuple(_MODULES)
-# systems stepped by MJX's constraint solver: their make_task takes ``solver=``
+#: The systems stepped by MJX's constraint solver: their ``make_task`` takes ``solver=``.
 MJX_SYSTEMS = ("half_cheetah", "fetch_reach")
 
 
@@ -41,6 +42,11 @@ def make(name: str, solver: object = None, **overrides) -> Task:
     Raises:
         ValueError: for an unknown system, a solver for a system without MJX, or an
             unknown solver name.
+
+    Example:
+        >>> task = make("pendulum", num_episodes=2)  # Table 1's, two episodes per g
+        >>> task.theta_names, task.true_theta, task.space.ndim  # theta (P,) = (l,)
+        (('length',), (1.0,), 4)
     """
     module = _module(name)
     if solver is None:

@@ -43,6 +43,26 @@ class Env(NamedTuple):
             taking ``action`` in ``state`` (gym convention: on the state before
             the step). ``theta`` enters only where the cost depends on it (the
             Panda's obstacle size).
+
+    All three must be pure and jittable, and ``step`` must keep the state's shapes
+    and dtypes (MPPI scans it over the horizon); ``theta`` is ``(P,)``, the action
+    ``(A,)``. Build it once and reuse the object: :func:`amppi.tune` caches its
+    compilation on these functions. A full cart-pole: ``examples/own_system_cartpole.py``.
+
+    Example (a mass pushed along a line, ``theta = (mass,)``):
+        >>> import jax, jax.numpy as jnp
+        >>> def step(state, action, theta):  # (2,), (1,), (1,) -> (2,)
+        ...     position, velocity = state
+        ...     velocity = velocity + 0.05 * jnp.clip(action[0], -1, 1) / theta[0]
+        ...     return jnp.stack([position + 0.05 * velocity, velocity])
+        >>> env = Env(
+        ...     reset=lambda key, theta: jax.random.uniform(key, (2,), minval=-1, maxval=1),
+        ...     step=step,
+        ...     reward=lambda state, action, theta: -(state[0] ** 2 + 0.1 * state[1] ** 2),
+        ... )
+        >>> state = env.reset(jax.random.key(0), jnp.array([2.0]))
+        >>> env.step(state, jnp.array([1.0]), jnp.array([2.0])).shape
+        (2,)
     """
 
     reset: Callable[[Array, Theta], State]
@@ -70,6 +90,25 @@ class Task:
         num_episodes: n_e, episodes averaged per evaluation of g.
         episode_length: n_s, control steps per episode.
         noise_std: sigma_eps when it is not tuned.
+
+    Build one of ours with :func:`amppi.envs.make`, or a task around your own
+    :class:`Env` with :func:`amppi.tuning.as_task` (which checks the ranges and traces
+    the env on shapes); :func:`amppi.tune` accepts either.
+
+    Raises:
+        ValueError: naming the field, for a ``true_theta`` or range list whose length
+            differs from ``theta_names``, action bounds of different lengths, or a size
+            below 1.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> from amppi.envs import make
+        >>> task = make("pendulum")
+        >>> task.space.names  # x = (phi, psi), d = 4
+        ('temperature', 'noise_std', 'length_mean', 'length_std')
+        >>> params, psi = task.decode(jnp.full((3, 4), 0.5))  # three candidates
+        >>> params.temperature.shape, psi.mean.shape
+        ((3,), (3, 1))
     """
 
     name: str
@@ -170,7 +209,12 @@ class Task:
 
 
 def task_space(task: Task) -> Box:
-    """The search space x = (phi, psi): temperature, [noise_std], then mean/std per theta."""
+    """The search space x = (phi, psi): temperature, [noise_std], then mean/std per theta.
+
+    ``d = 1 + [noise_std tuned] + 2 P`` linear dimensions from the task's ranges:
+    ``temperature``, ``noise_std`` (absent where ``noise_std_range`` is ``None``), then
+    ``<theta>_mean`` for every theta, then ``<theta>_std`` for every theta.
+    """
     dims = [Dim("temperature", *task.temperature_range)]
     if task.noise_std_range is not None:
         dims.append(Dim("noise_std", *task.noise_std_range))

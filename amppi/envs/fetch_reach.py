@@ -75,6 +75,7 @@ __all__ = [
     "make_task",
 ]
 
+#: Physics steps per control step (gymnasium-robotics' ``n_substeps``).
 SUBSTEPS = 20
 ACTION_DIM = 3
 MAX_DISPLACEMENT = 0.05
@@ -105,6 +106,7 @@ default after 1 / 5 / 15 / 35 control steps): 1 % more damping 1.7e-6 / 4.0e-6 /
 to 6.3e-4 m (a model error over one horizon 100x that of 1 % damping), so 2 / 4 is the
 cheapest setting that matches.
 """
+#: The preset of :data:`SOLVERS` that :func:`make_task` uses by default.
 SOLVER = "fast"
 
 

@@ -55,6 +55,7 @@ __all__ = [
     "make_task",
 ]
 
+#: Physics steps per control step (gymnasium's ``frame_skip``).
 SUBSTEPS = 5
 ACTION_DIM = 6
 _XML = ("gymnasium", "envs/mujoco/assets/half_cheetah.xml")
@@ -84,6 +85,7 @@ H200, 2026-12-16, ``benchmarks/mjx_solver.py``): 40 s per 200-step iteration (2.
 batched physics step) against the default's 145 s (9.09 ms), 3.63x; the same candidates'
 mean return 14.948 against 14.935 (episode std 7.1, 30-step episodes).
 """
+#: The preset of :data:`SOLVERS` that :func:`make_task` uses by default.
 SOLVER = "fast"
 
 

@@ -86,6 +86,7 @@ def disable_contacts(model: mujoco.MjModel) -> None:
     model.geom_conaffinity[:] = 0
 
 
+#: ``SolverSettings.solver`` names and the MuJoCo solvers they select.
 SOLVER_TYPES = {"cg": mujoco.mjtSolver.mjSOL_CG, "newton": mujoco.mjtSolver.mjSOL_NEWTON}
 
 
@@ -143,6 +144,7 @@ class SolverSettings:
         return model
 
 
+#: No field set: the model's own solver options (its XML's).
 DEFAULT_SOLVER = SolverSettings()
 """The model's own solver options (for gymnasium's cheetah and Fetch: Newton, 100 / 50)."""
 

@@ -55,7 +55,7 @@ __all__ = [
 
 END_EFFECTOR_SITE = "end_effector"
 
-# Per link: (x, y, z, radius) in the link frame, metres.
+#: Per link: the collision spheres ``(x, y, z, radius)`` in the link frame, metres.
 COLLISION_SPHERES: dict[str, tuple[tuple[float, float, float, float], ...]] = {
     "panda0_link1": (
         (-0.002, 0.021, -0.165, 0.085),

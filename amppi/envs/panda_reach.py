@@ -159,6 +159,7 @@ __all__ = [
     "storm_remaining_times",
 ]
 
+#: The Panda's arm joints: the state's ``qpos`` and ``qvel`` are ``(7,)``, the action ``(7,)``.
 NUM_JOINTS = 7
 
 
@@ -256,8 +257,11 @@ class StormCost:
             raise ValueError("StormCost.collision_links and stop_times must not be empty")
 
 
+#: Our cost with its default weights (``cost="ours"``, the default).
 OURS = OursCost()
+#: STORM's reacher cost with its default weights (``cost="storm"``).
 STORM = StormCost()
+#: The ``cost=`` names :func:`panda_cost` resolves.
 COSTS: dict[str, OursCost | StormCost] = {"ours": OURS, "storm": STORM}
 
 

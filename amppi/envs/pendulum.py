@@ -23,10 +23,15 @@ from amppi.envs.base import Env, Task
 
 __all__ = ["GRAVITY", "MASS", "DT", "MAX_TORQUE", "MAX_SPEED", "make_env", "make_task"]
 
+#: g (m/s^2), gymnasium's default.
 GRAVITY = 10.0
+#: m (kg), the bob's mass.
 MASS = 1.0
+#: The control step (s).
 DT = 0.05
+#: The torque bound: actions are clipped to ``[-2, 2]``.
 MAX_TORQUE = 2.0
+#: The angular speed bound (rad/s).
 MAX_SPEED = 8.0
 
 
@@ -61,6 +66,7 @@ def reward(
 
 
 def make_env() -> Env:
+    """The pendulum :class:`Env`: state ``(2,) = (th, thdot)``, action ``(1,)``, theta ``(1,)``."""
     return Env(reset=reset, step=step, reward=reward)
 
 
