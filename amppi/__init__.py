@@ -5,6 +5,7 @@
 imported on first use, so ``import amppi`` stays cheap.
 """
 
+#: The package version (``pyproject.toml``'s).
 __version__ = "0.1.0"
 __all__ = ["__version__", "tune"]
 

@@ -34,12 +34,12 @@ class GammaParams(NamedTuple):
     function vmaps over candidates (:meth:`amppi.envs.Task.decode`).
 
     Example:
-        >>> import jax
         >>> psi = GammaParams.create(mean=[1.0, 0.3], std=[0.1, 0.05])  # P = 2
         >>> psi.mean.shape
         (2,)
-        >>> sample_theta(jax.random.key(0), psi, num=100).shape  # (K, P)
-        (100, 2)
+        >>> alpha, beta = gamma_shape_rate(psi)  # sample_theta(key, psi, K): (K, P)
+        >>> [round(a, 3) for a in alpha.tolist()]  # (mu / sigma)^2
+        [100.0, 36.0]
     """
 
     mean: Float[Array, " P"]

@@ -61,7 +61,14 @@ class EvalMetrics(NamedTuple):
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """Static sizes of an evaluation; ``None`` takes the task's Table 1 value."""
+    """Static sizes of an evaluation; ``None`` takes the task's Table 1 value.
+
+    Attributes:
+        num_samples: K, MPPI rollouts per control step.
+        horizon: T, planning steps.
+        num_episodes: n_e, episodes averaged per evaluation of g.
+        episode_length: n_s, control steps per episode.
+    """
 
     num_samples: int | None = None
     horizon: int | None = None
@@ -75,7 +82,9 @@ def make_controller(
     """MPPI for ``task``: its dynamics, cost ``-reward`` and action bounds.
 
     ``num_samples`` (K) and ``horizon`` (T) default to Table 1's; ``options`` are further
-    :class:`~amppi.control.MPPIConfig` fields (``rollout_sharding``).
+    :class:`~amppi.control.MPPIConfig` fields (``rollout_sharding``). The returned
+    :class:`~amppi.control.Controller`'s ``step(key, cstate, state, params, psi)`` gives
+    an ``(A,)`` action; see :func:`amppi.control.mppi` for a full example.
     """
     config = MPPIConfig(
         num_samples or task.num_samples,
@@ -93,7 +102,7 @@ class Trajectory(NamedTuple):
 
     Attributes:
         states: the states ``s_0 .. s_{L-1}`` the controller saw (a pytree of ``(L, ...)``).
-        actions: ``(L, a)`` the actions it applied.
+        actions: ``(L, A)`` the actions it applied.
         rewards: ``(L,)`` the reward of each step.
     """
 
@@ -154,7 +163,21 @@ def make_evaluate(
 ) -> Callable[[Array, MPPIParams, GammaParams], tuple[Float[Array, ""], EvalMetrics]]:
     """Build ``evaluate(key, params, psi) -> (g, metrics)`` for ``task`` (pure, jittable).
 
+    ``g = (1 / n_e) sum_e sum_i r_i``, the objective of Algorithm 3, is ``()``; the
+    :class:`EvalMetrics` hold the ``(n_e,)`` episode returns. ``params`` and ``psi`` may
+    be those of one candidate (``()`` and ``(P,)``); vmap ``evaluate`` over candidates.
     A diverging episode makes g non-finite; the optimisers record it as failed.
+
+    Example (one candidate, scored on the true pendulum)::
+
+        import jax
+        from amppi.envs import make
+        from amppi.loop import EvalConfig, make_evaluate
+
+        task = make("pendulum")
+        evaluate = jax.jit(make_evaluate(task, EvalConfig(num_episodes=2)))
+        params, psi = task.decode(jax.numpy.full(task.space.ndim, 0.5))  # x: (d,)
+        g, metrics = evaluate(jax.random.key(0), params, psi)  # (), returns (2,)
     """
     num_episodes = config.num_episodes or task.num_episodes
     step_outputs = _make_episode(task, config, record=False)
@@ -230,6 +253,7 @@ class ChunkedRun(NamedTuple):
     iterations: int
 
 
+#: The ``initial_design`` rules of :func:`make_chunked_run`: ``uniform`` or ``worst``.
 INITIAL_DESIGNS = ("uniform", "worst")
 DESIGN_STREAM = 0x7FFFFFFF  # fold_in(run key, this) draws the initial design
 
@@ -431,7 +455,23 @@ def make_run(*args, **kwargs) -> Callable[[Array], RunResult]:
     ``run`` is :func:`make_chunked_run`'s ``init`` and one ``advance`` over every
     iteration; a long run goes chunk by chunk through that pair instead.
 
-    Takes :func:`make_chunked_run`'s arguments.
+    Takes :func:`make_chunked_run`'s arguments. :func:`amppi.tune` wraps this loop
+    (names, seeds, progress, decoded results); use it directly for custom pipelines.
+
+    Example (random search and BORE-MLP, 10 iterations, two seeds)::
+
+        import jax
+        from amppi.envs import make
+        from amppi.loop import EvalConfig, make_run
+        from amppi.optim import NAMES, make as make_optimiser
+
+        task = make("pendulum")
+        methods = ["random", "bore-mlp"]
+        optimisers = [make_optimiser(m, task.space.ndim, 10) for m in methods]
+        run = make_run(task, optimisers, [NAMES.index(m) for m in methods], 10,
+                       EvalConfig(num_episodes=2))
+        history = jax.jit(jax.vmap(run))(jax.random.split(jax.random.key(0), 2))
+        history.g.shape, history.x.shape  # (2, 2, 10), (2, 2, 10, 4): (seeds, methods, n, d)
     """
     chunks = make_chunked_run(*args, **kwargs)
 

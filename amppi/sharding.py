@@ -32,6 +32,7 @@ from amppi.control import MPPIConfig
 
 __all__ = ["AXIS", "batch_sharding", "local_mesh", "shard_batch", "shard_rollouts", "sharded_vmap"]
 
+#: The name of the 1-D device mesh's axis.
 AXIS = "devices"
 
 PyTree = Any

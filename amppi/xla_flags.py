@@ -20,7 +20,9 @@ from importlib import metadata
 
 __all__ = ["CPU_FLAGS", "JAXLIB_0_10_CPU_FLAGS", "configure", "cpu_flags"]
 
+#: Set on every CPU run: XLA's fusion emitters off (the module docstring).
 CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+#: Added on CPU runs under jaxlib 0.10: XNNPACK off (the hang of the module docstring).
 JAXLIB_0_10_CPU_FLAGS = (
     "--xla_cpu_use_xnnpack=false --xla_cpu_experimental_xnn_fusion_type= "
     "--xla_cpu_experimental_ynn_fusion_type="

@@ -306,8 +306,9 @@ def mppi(
         :class:`MPPIParams` and psi as :class:`GammaParams`; it returns the action
         ``(A,)`` to apply, the next controller state and :class:`MPPIInfo`.
 
-    Example (the pendulum's model, rod length ``theta = (l,)``; ``amppi.loop.
-    make_controller(task)`` builds the same from a :class:`~amppi.envs.Task`)::
+    :func:`amppi.loop.make_controller` builds the same from a :class:`~amppi.envs.Task`.
+
+    Example (the pendulum's model, its rod length ``theta = (l,)`` uncertain)::
 
         import jax, jax.numpy as jnp
         from amppi.control import MPPIConfig, MPPIParams, mppi

@@ -138,6 +138,23 @@ def realtime(
 
     Returns:
         A :class:`RealtimeController` whose program is already compiled.
+
+    Example (the pendulum; any simulator's NumPy state works the same)::
+
+        import jax, numpy as np
+        from amppi.control import MPPIParams, realtime
+        from amppi.distributions import GammaParams
+        from amppi.envs import make
+        from amppi.loop import make_controller
+
+        task = make("pendulum")
+        params = MPPIParams.create(temperature=1.0, noise_std=3.0)
+        psi = GammaParams.create(mean=[1.0], std=[0.05])
+        observation = np.array([np.pi, 0.0], np.float32)  # (th, thdot)
+        rt = realtime(make_controller(task, 100, 15), observation, params, psi)  # compiles
+        carry = rt.init(jax.random.key(0), params, psi)
+        rt.warmup(carry, observation)
+        action, carry = rt.step(carry, observation)  # NumPy (A,) = (1,)
     """
 
     def one_step(carry: RealtimeCarry, observation: Any):

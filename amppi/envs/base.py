@@ -60,8 +60,8 @@ class Env(NamedTuple):
         ...     step=step,
         ...     reward=lambda state, action, theta: -(state[0] ** 2 + 0.1 * state[1] ** 2),
         ... )
-        >>> state = env.reset(jax.random.key(0), jnp.array([2.0]))
-        >>> env.step(state, jnp.array([1.0]), jnp.array([2.0])).shape
+        >>> state = jnp.zeros(2)  # or env.reset(key, theta)
+        >>> env.step(state, jnp.array([1.0]), jnp.array([2.0])).shape  # state, action, theta
         (2,)
     """
 

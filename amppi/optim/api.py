@@ -137,6 +137,15 @@ def minimize(
         ValueError: unknown ``method``, invalid bounds or options, or ``fun`` returned
             a non-scalar array.
         TypeError: ``fun`` returned something that is not a real number.
+
+    Example (jits the optimiser's ``ask`` and ``tell`` once per method and size)::
+
+        from amppi.optim import minimize
+
+        res = minimize(lambda x: (x[0] - 1.0) ** 2 + x[1] ** 2, [(-2, 2), (-2, 2)],
+                       method="random", budget=20, seed=0)
+        res.x.shape, res.xs.shape, res.ys.shape, res.success  # (2,), (20, 2), (20,), True
+        res.fun == res.ys.min()  # True
     """
     return _optimise(fun, bounds, -1.0, method, budget, seed, options)
 

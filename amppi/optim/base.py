@@ -64,9 +64,27 @@ OptState = Any
 class Optimiser(NamedTuple):
     """Pure functions ``init(key)``, ``ask(key, state)`` and ``tell(state, x, g)``.
 
-    ``ask_batch(key, state, q) -> ((q, d) points, state)``, optional, is how the
-    optimiser proposes ``q`` points at once (:mod:`amppi.optim.batch`; ``None``: ``q``
-    independent asks); call it through :func:`amppi.optim.batch.ask_batch`.
+    Attributes:
+        init: ``init(key) -> state``, a pytree of fixed shapes.
+        ask: ``ask(key, state) -> (x, state)``, ``x`` ``(d,)`` in ``[0, 1]^d``.
+        tell: ``tell(state, x, g) -> state`` for ``x`` ``(d,)`` and ``g`` ``()``, the
+            objective to maximise; a non-finite ``g`` is recorded as a failed point.
+        ask_batch: optional ``ask_batch(key, state, q) -> ((q, d) points, state)``, how
+            the optimiser proposes ``q`` points at once (:mod:`amppi.optim.batch`;
+            ``None``: ``q`` independent asks); call it through
+            :func:`amppi.optim.batch.ask_batch`.
+
+    Build one by name with :func:`amppi.optim.make`, or write your own around
+    :func:`observing` (``examples/own_optimiser.py``).
+
+    Example (a random search of one's own, its state the :class:`Observations`):
+        >>> import jax
+        >>> opt = observing(3, 8, lambda key, obs: (uniform(key, 3), obs))  # d, budget, ask
+        >>> state = opt.init(jax.random.key(0))
+        >>> x, state = opt.ask(jax.random.key(1), state)
+        >>> state = opt.tell(state, x, 1.5)
+        >>> x.shape, int(state.count)
+        ((3,), 1)
     """
 
     init: Callable[[Array], OptState]
@@ -116,7 +134,7 @@ def valid_mask(obs: Observations) -> Bool[Array, " capacity"]:
 
 
 def uniform(key: Array, dim: int) -> Float[Array, " d"]:
-    """A uniform random point of the unit cube."""
+    """A uniform random point of the unit cube, ``(dim,)``."""
     return jax.random.uniform(key, (dim,))
 
 
@@ -179,7 +197,8 @@ def observing(
     """An optimiser whose state is the :class:`Observations` buffer, around its own ``ask``.
 
     ``init`` returns an empty buffer of capacity ``budget`` (the key is unused) and
-    ``tell`` records ``(x, g)``; ``ask(key, obs) -> (x, obs)`` is the factory's.
+    ``tell`` records ``(x, g)``; ``ask(key, obs) -> (x, obs)`` is the factory's, ``x``
+    ``(dim,)`` in ``[0, 1]^dim`` (an example: :class:`Optimiser`'s).
     """
 
     def init(key: Array) -> Observations:

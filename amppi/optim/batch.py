@@ -39,6 +39,7 @@ __all__ = [
     "with_batch_rule",
 ]
 
+#: The type of a batch rule: ``ask(key, state, q) -> ((q, d) points, state)``.
 BatchAsk = Callable[[Array, OptState, int], tuple[Float[Array, "q d"], OptState]]
 
 
@@ -89,6 +90,7 @@ def constant_liar(
     return ask
 
 
+#: The rules :func:`with_batch_rule` accepts: :func:`constant_liar`, :func:`independent`.
 BATCH_RULES = ("liar", "independent")
 
 
@@ -122,6 +124,19 @@ def ask_batch(
 
     Returns:
         ``(q, d)`` points and the state to tell them to (with :func:`tell_batch`).
+
+    Raises:
+        ValueError: ``q`` is not an int ``>= 1``.
+
+    Example (four candidates per round, told together; BORE and GP-BO would ask them by
+    the constant liar, random search by independent draws):
+        >>> import jax
+        >>> from amppi.optim import make
+        >>> opt = make("random", dim=2, budget=8)
+        >>> state = opt.init(jax.random.key(0))
+        >>> xs, state = ask_batch(opt, jax.random.key(1), state, q=4)
+        >>> xs.shape  # evaluate them (gs: (4,)), then tell_batch(opt, state, xs, gs)
+        (4, 2)
     """
     check_int("q", q, 1)
     if q == 1:
@@ -134,7 +149,10 @@ def ask_batch(
 def tell_batch(
     opt: Optimiser, state: OptState, xs: Float[Array, "q d"], gs: Float[Array, " q"]
 ) -> OptState:
-    """Tell ``q`` evaluated points in order (``opt.tell`` itself at ``q = 1``)."""
+    """Tell ``q`` evaluated points in order (``opt.tell`` itself at ``q = 1``).
+
+    ``xs`` is ``(q, d)`` (from :func:`ask_batch`), ``gs`` ``(q,)`` their objective values.
+    """
     if xs.shape[0] == 1:
         return opt.tell(state, xs[0], gs[0])
     return jax.lax.scan(lambda s, xg: (opt.tell(s, *xg), None), state, (xs, gs))[0]

@@ -32,6 +32,7 @@ _FACTORIES: dict[str, str] = {
     "gp-hetero-map": "amppi.optim.gp:make_gp_hetero_map",
 }
 
+#: Every optimiser name, the paper's seven first (``random`` included), then our variants.
 NAMES: tuple[str, ...] = tuple(_FACTORIES)
 
 
@@ -66,9 +67,24 @@ def make(name: str, dim: int, budget: int, **options: Any) -> Optimiser:
         budget: number of evaluations (the state's capacity).
         **options: keyword options of that factory (:func:`option_names`).
 
+    Returns:
+        The :class:`~amppi.optim.base.Optimiser`: ``init(key)``, ``ask(key, state) ->
+        ((dim,) point, state)``, ``tell(state, (dim,) point, () g)``, all jittable.
+
     Raises:
         ValueError: unknown ``name`` or option, or sizes/options the factory rejects. A
             factory with an undeclared ``**options`` reports unknown options itself.
+
+    Example (maximise ``g(x) = -|x - 0.3|^2`` with three asks; jit ``ask`` and ``tell``
+    in a real loop):
+        >>> import jax, jax.numpy as jnp
+        >>> opt = make("random", dim=2, budget=3)
+        >>> state = opt.init(jax.random.key(0))
+        >>> for t in range(3):
+        ...     x, state = opt.ask(jax.random.key(t), state)  # x: (2,) in [0, 1]^2
+        ...     state = opt.tell(state, x, -jnp.sum((x - 0.3) ** 2))
+        >>> state.x.shape, int(state.count)  # random search keeps the Observations
+        ((3, 2), 3)
     """
     factory = get(name)
     signature = inspect.signature(factory)

@@ -34,7 +34,10 @@ __all__ = [
 
 
 def branin(x: Float[Array, "*batch 2"]) -> Float[Array, "*batch"]:
-    """Branin-Hoo on ``[-5, 10] x [0, 15]``; global minimum 0.397887 at three points."""
+    """Branin-Hoo on ``[-5, 10] x [0, 15]``; global minimum 0.397887 at three points.
+
+    ``(..., 2)`` points in natural units to ``(...)`` values.
+    """
     x1, x2 = x[..., 0], x[..., 1]
     b = 5.1 / (4.0 * math.pi**2)
     c = 5.0 / math.pi
@@ -58,7 +61,10 @@ _H6_P = (
 
 
 def hartmann6(x: Float[Array, "*batch 6"]) -> Float[Array, "*batch"]:
-    """Hartmann 6-D on ``[0, 1]^6`` (minimisation form); global minimum -3.32237."""
+    """Hartmann 6-D on ``[0, 1]^6`` (minimisation form); global minimum -3.32237.
+
+    ``(..., 6)`` points to ``(...)`` values.
+    """
     a, p, alpha = jnp.array(_H6_A), jnp.array(_H6_P), jnp.array(_H6_ALPHA)
     inner = jnp.sum(a * (x[..., None, :] - p) ** 2, axis=-1)
     return -jnp.sum(alpha * jnp.exp(-inner), axis=-1)
@@ -89,7 +95,9 @@ class Problem:
 
 _BRANIN_BOX = Box.from_bounds([(-5.0, 10.0), (0.0, 15.0)])
 
+#: Branin with unit-variance Gaussian noise.
 BRANIN = Problem("branin", branin, _BRANIN_BOX, 0.397887, lambda x: jnp.ones(x.shape[:-1]))
+#: Hartmann6 with noise std 0.1.
 HARTMANN6 = Problem(
     "hartmann6",
     hartmann6,
@@ -97,7 +105,7 @@ HARTMANN6 = Problem(
     -3.32237,
     lambda x: jnp.full(x.shape[:-1], 0.1),
 )
-# Noise grows with x1 normalised to [0, 1]: std from 0.32 (x1 = -5) to 3.48 (x1 = 10).
+#: Branin with heteroscedastic noise growing with x1: std from 0.32 (x1 = -5) to 3.48 (x1 = 10).
 HETERO_BRANIN = Problem(
     "hetero-branin",
     branin,

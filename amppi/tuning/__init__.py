@@ -321,15 +321,22 @@ def tune(
             of the wrong length, an ``Env`` whose ``step`` changes the state's shape,
             an unknown method or option, or sizes out of range.
 
-    Example:
-        >>> import amppi
-        >>> result = amppi.tune(
-        ...     "pendulum", ["random", "bore-mlp"], iterations=10, seeds=2,
-        ...     num_episodes=2, theta_mean_ranges=[(0.5, 1.6)],
-        ... )
-        >>> result.history.g.shape
-        (2, 2, 10)
-        >>> result.best["bore-mlp"].psi["length_mean"]   # the tuned Gamma mean of l
+    Example (compiles the run once: about a minute on 2 CPU cores)::
+
+        import amppi
+
+        result = amppi.tune(
+            "pendulum", ["random", "bore-mlp"], iterations=10, seeds=2,
+            num_episodes=2, theta_mean_ranges=[(0.5, 1.6)],  # overrides Table 1's
+        )
+        print(result.summary())  # best g and (phi, psi) by name, per method
+        result.history.g.shape  # (2, 2, 10): (methods, seeds, iterations)
+        result.best["bore-mlp"].psi["length_mean"]  # the tuned Gamma mean of l
+        tuned = result.controller()  # the best method's MPPI (TunedController)
+
+    Your own system: pass an :class:`~amppi.envs.Env` with its ``action_low``,
+    ``action_high``, ``true_theta`` and ranges (``examples/README.md``,
+    ``examples/own_system_cartpole.py``).
     """
     task = as_task(system, **task_fields)
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:

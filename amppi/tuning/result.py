@@ -42,11 +42,13 @@ class TunedController(NamedTuple):
         params: phi, the tuned ``MPPIParams``: ``()`` temperature and noise std.
         psi: the tuned ``GammaParams``: ``(P,)`` mean and std of theta's Gamma.
 
-    Example:
-        >>> tuned = result.controller()
-        >>> step = jax.jit(tuned.step)
-        >>> cstate = tuned.init(jax.random.key(0))
-        >>> action, cstate, info = step(jax.random.key(1), cstate, state)  # action: (A,)
+    Example (``result`` from :func:`~amppi.tuning.tune`'s example)::
+
+        tuned = result.controller()
+        step = jax.jit(tuned.step)  # (key, cstate, observed state)
+        cstate = tuned.init(jax.random.key(0))
+        state = jnp.array([jnp.pi, 0.0])  # the pendulum's (th, thdot), from any simulator
+        action, cstate, info = step(jax.random.key(1), cstate, state)  # action: (A,) = (1,)
     """
 
     controller: Controller
@@ -80,9 +82,11 @@ class TunedPoint:
         phi: ``{"temperature", "noise_std"}`` as floats.
         psi: ``{"<theta>_mean", "<theta>_std", ...}`` per uncertain parameter, as floats.
 
-    Example:
-        >>> best = result.best["bore-mlp"]
-        >>> best.phi["temperature"], best.psi["length_mean"]
+    Example (``result`` from :func:`~amppi.tuning.tune`'s example)::
+
+        best = result.best["bore-mlp"]
+        best.g, best.phi["temperature"], best.psi["length_mean"]  # floats
+        result.history.x[result.methods.index("bore-mlp"), best.seed, best.evaluation]  # best.x
     """
 
     method: str
@@ -116,12 +120,11 @@ class TuneResult:
         batch: the candidates each method asked per iteration after the design.
         design_size: the iterations of the shared initial design (one row each).
 
-    Example:
-        >>> result = amppi.tune("pendulum", "random", iterations=10)
-        >>> result.history.g.shape   # (methods, seeds, iterations)
-        (1, 1, 10)
-        >>> dict(result.best["random"].phi)
-        {'temperature': ..., 'noise_std': ...}
+    Example::
+
+        result = amppi.tune("pendulum", "random", iterations=10, num_episodes=2)
+        result.history.g.shape  # (1, 1, 10): (methods, seeds, iterations)
+        dict(result.best["random"].phi)  # {'temperature': ..., 'noise_std': ...}
     """
 
     task: Task
@@ -182,9 +185,10 @@ class TuneResult:
         Raises:
             ValueError: an unknown ``method``, or one whose every evaluation failed.
 
-        Example:
-            >>> tuned = result.controller("bore-mlp")
-            >>> tuned.params.temperature, tuned.psi.mean  # (), (P,)
+        Example (``result`` from :func:`~amppi.tuning.tune`'s example)::
+
+            tuned = result.controller("bore-mlp")
+            tuned.params.temperature.shape, tuned.psi.mean.shape  # (), (P,) = (1,)
         """
         method = self.best_method if method is None else method
         if method not in self.best:
