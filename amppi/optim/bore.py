@@ -148,7 +148,11 @@ def upper_quantile(
 def labels(
     g: Float[Array, " n"], mask: Bool[Array, " n"], tau: Float[Array, ""]
 ) -> Bool[Array, " n"]:
-    """BORE's labels ``z = [g >= tau]`` (Eq. (separation)); masked-out rows are ``False``."""
+    """BORE's labels ``z = [g >= tau]`` (Eq. (separation)); masked-out rows are ``False``.
+
+    ``g`` and ``mask`` are ``(n,)``, ``tau`` ``()``; returns ``(n,)`` booleans (a
+    non-finite ``g`` is never positive).
+    """
     return mask & jnp.isfinite(g) & (g >= tau)
 
 

@@ -150,7 +150,7 @@ def strategy_parameters(dim: int, popsize: int) -> StrategyParameters:
 
 
 def mirror(x: Float[Array, " d"]) -> Float[Array, " d"]:
-    """Reflect ``x`` into ``[0, 1]`` at both faces (periodically, for any distance)."""
+    """Reflect ``(d,)`` ``x`` into ``[0, 1]`` at both faces (periodically, for any distance)."""
     t = jnp.mod(x, 2.0)
     return jnp.where(t > 1.0, 2.0 - t, t)
 
@@ -180,7 +180,7 @@ def _eigen(cov: Float[Array, "d d"]) -> tuple[Float[Array, "d d"], Float[Array, 
 
 
 def sample(key: Array, state: CMAESState) -> tuple[Float[Array, " d"], CMAESState]:
-    """A candidate ``mirror(m + sigma y)``, ``y ~ N(0, C)``, kept as the pending step."""
+    """A ``(d,)`` candidate ``mirror(m + sigma y)``, ``y ~ N(0, C)``, kept as the pending step."""
     basis, scale = _eigen(state.cov)
     y = basis @ (scale * jax.random.normal(key, state.mean.shape))  # Eqs. (38)-(39)
     return mirror(state.mean + state.sigma * y), state._replace(pending=y)
@@ -258,7 +258,8 @@ def tell_generation(
 
 
 def tell_design(state: CMAESState, x: Float[Array, " d"], g: Float[Array, ""]) -> CMAESState:
-    """Record an initial-design point: the mean becomes the best finite one so far."""
+    """Record an initial-design point ``x`` ``(d,)`` with value ``g`` ``()``: the mean
+    becomes the best finite one so far."""
     better = jnp.isfinite(g) & (g > state.design_best)
     return state._replace(
         mean=jnp.where(better, jnp.asarray(x, state.mean.dtype), state.mean),

@@ -57,7 +57,10 @@ PRIOR_STD = 1.0
 def truncated_normal_log_pdf(
     x: Float[Array, "*b"], mean: Float[Array, "*b"], std: Float[Array, "*b"]
 ) -> Float[Array, "*b"]:
-    """Log density of ``N(mean, std^2)`` truncated to ``[0, 1]``, evaluated at ``x`` in it."""
+    """Log density of ``N(mean, std^2)`` truncated to ``[0, 1]``, evaluated at ``x`` in it.
+
+    ``x``, ``mean`` and ``std`` broadcast together; the result has their shape.
+    """
     z = (x - mean) / std
     upper, lower = (1.0 - mean) / std, -mean / std
     # log(Phi(upper) - Phi(lower)), computed in the lower tail (by symmetry) to stay stable.
@@ -114,7 +117,11 @@ def sample_parzen(
     members: Bool[Array, " n"],
     prior_weight: float,
 ) -> Float[Array, "num d"]:
-    """Draw ``num`` points from a group's Parzen estimator (component, then kernel)."""
+    """Draw ``num`` points from a group's Parzen estimator (component, then kernel).
+
+    ``centres`` ``(n, d)`` are the told points, ``members`` ``(n,)`` the group's mask;
+    returns ``(num, d)`` points of ``[0, 1]^d``.
+    """
     key_component, key_point = jax.random.split(key)
     means, stds, log_weights = _components(centres, members, prior_weight)
     which = jax.random.categorical(key_component, log_weights, shape=(num,))
@@ -127,6 +134,7 @@ def split(obs: Observations, gamma: float) -> tuple[Bool[Array, " n"], Bool[Arra
     """Good and bad masks: the best ``ceil(gamma n)`` valid rows (at least one) and the rest.
 
     Ties are broken by order of arrival. Failed and unused rows are in neither group.
+    Both masks are ``(capacity,)``.
     """
     mask = valid_mask(obs)
     count = jnp.sum(mask)
