@@ -17,7 +17,8 @@ For every method and q the table gives, as the mean over seeds:
 - the first iteration at which the q run's mean curve reaches the q = 1 run's end point,
   and the seconds it took (the sweep's ``elapsed_s``, stamped after each iteration, a
   lock-step run's time for all methods at once): the issue's target is q >= 8 reaching it
-  in at most 10 iterations.
+  in at most 10 iterations;
+- the same for the best g found so far against the q = 1 run's final best g.
 
 The figure has one column per method: the averaged cumulative reward against iterations
 (top) and against seconds (bottom), one line per q.
@@ -104,20 +105,30 @@ def table(runs: Sequence[Run]) -> list[str]:
     reference = {r.method: r for r in runs if r.batch == 1}
     lines = [
         f"| method | q | seeds | Fig. 3 metric at {EARLY} | at the end | best g at {EARLY} | "
-        "at the end | iterations to q = 1's end point | its seconds | the run's seconds |",
+        "at the end | iterations (seconds) to q = 1's end point | to q = 1's best g | "
+        "the run's seconds |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in sorted(runs, key=lambda r: (r.method, r.batch)):
         base = reference.get(run.method)
-        reach = first_reaching(run.reward, base.reward[-1]) if base is not None else None
-        reached = (f"{reach}", f"{run.seconds[reach - 1]:.0f}") if reach else ("not", "")
+        if base is None:
+            reach = ["no q = 1 run"] * 2
+        else:
+            reach = [
+                _reached(run, first_reaching(run.reward, base.reward[-1])),
+                _reached(run, first_reaching(run.best, base.best[-1])),
+            ]
         early = min(EARLY, run.reward.size) - 1
         lines.append(
             f"| {run.method} | {run.batch} | {run.seeds} | {run.reward[early]:.1f} | "
             f"{run.reward[-1]:.1f} | {run.best[early]:.1f} | {run.best[-1]:.1f} | "
-            f"{reached[0]} | {reached[1]} | {run.seconds[-1]:.0f} |"
+            f"{reach[0]} | {reach[1]} | {run.seconds[-1]:.0f} |"
         )
     return lines
+
+
+def _reached(run: Run, iteration: int | None) -> str:
+    return f"{iteration} ({run.seconds[iteration - 1]:.0f} s)" if iteration else "not reached"
 
 
 def figure(runs: Sequence[Run], path: Path) -> None:

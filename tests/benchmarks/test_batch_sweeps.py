@@ -15,6 +15,6 @@ def test_table_measures_each_batch_against_its_method_s_q_1_end_point():
     four = Run("bore-rf", 4, -6 + n, -3 + n, 12 * n, 3)  # reaches 0 at iteration 6
     rows = [line.split(" | ") for line in table([four, one])[2:]]
     assert [r[1] for r in rows] == ["1", "4"]
-    assert rows[0][7:9] == ["12", "120"]
-    assert rows[1][7:9] == ["6", "72"]
+    assert rows[0][7:9] == ["12 (120 s)", "12 (120 s)"]
+    assert rows[1][7:9] == ["6 (72 s)", "3 (36 s)"]  # best: -3 + n reaches 0 at n = 3
     assert rows[1][3] == "4.0" and rows[1][4] == "6.0"  # at iteration 10 and at the end
