@@ -80,7 +80,8 @@ def main(argv: list[str] | None = None) -> None:
         ]
         if len(keys) != len(set(keys)):
             raise ValueError(
-                "the sweeps overlap: a (system, method, seed, iteration) appears twice"
+                "the sweeps overlap: a (system, method, seed, iteration) appears twice (to "
+                "compare sweeps of other --batch, use python -m benchmarks.batch_sweeps)"
             )
         write_outputs(rows, args.out, sources, args.against)
     except (results.ResultsError, ValueError) as error:
