@@ -15,9 +15,12 @@ point and to the best observed point, and the UCB at the returned point beside a
 maximiser's (65536 uniform points + L-BFGS from the best 32) and the best observed
 point's, and what projected Adam ascent from the asked point gains (a maximiser without
 the sine transform, whose gradient vanishes on the faces); then a summary line.
-``--no-replay`` prints only each seed's regret and best observed point.
-Homoscedastic variants (``gp-homo``, ``gp-homo-map``) only; with ``acquisition=logei``
-the UCB columns show log EI.
+``--no-replay`` prints only each seed's regret, best observed point and how many of its
+model asks (after ``num_initial``) have a coordinate on a face (of the searched box
+``[m, 1 - m]^d`` with ``acq_margin=m``), then those figures over
+the seeds (any registry GP-BO variant and option). The replay is for homoscedastic
+variants (``gp-homo``, ``gp-homo-map``) without ``input_warp`` or ``prior_mean``; with
+``acquisition=logei`` the UCB columns show log EI.
 """
 
 from __future__ import annotations
@@ -61,7 +64,9 @@ def _flag(value: float, bounds: tuple[float, float]) -> str:
 
 def diagnose(
     spec: str, problem_name: str, seed: int, budget: int, delta: float, replay: bool = True
-) -> None:
+) -> tuple[float, float, float, int]:
+    """Print one seed's diagnosis; return its regret, the fraction of model asks with a
+    coordinate on a face, their mean number of face coordinates and the best point's."""
     problem = PROBLEMS[problem_name]
     dim = problem.box.ndim
     name, options = parse_method(spec)
@@ -72,13 +77,22 @@ def diagnose(
     regret = float(simple_regret(problem, xs, ys))
     best = int(jnp.argmax(ys))
     x_best = np.asarray(xs[best])
+    x_model = np.asarray(xs)[max(int(options.get("num_initial", 5)), 2) :]
+    # With acq_margin m the searched box is [m, 1 - m]^d: its faces count.
+    face = float(options.get("acq_margin", 0.0)) + 1e-3
+    on_face = np.sum(np.minimum(x_model, 1 - x_model) < face, axis=1)
+    best_faces = int(np.sum(np.minimum(x_best, 1 - x_best) < face))
     print(
         f"\n== {spec} {problem_name} seed {seed}: regret {regret:.3f}; best observed point "
         f"(ask {best}) {np.array2string(x_best, precision=2, suppress_small=True)}, "
-        f"{int(np.sum(np.minimum(x_best, 1 - x_best) < 1e-3))} of {dim} coordinates on a face"
+        f"{best_faces} of {dim} coordinates on a face; model asks with a coordinate on a "
+        f"face {np.mean(on_face > 0):.0%}, {on_face.mean():.1f} such coordinates an ask"
     )
+    stats = (regret, float(np.mean(on_face > 0)), float(on_face.mean()), best_faces)
     if not replay:
-        return
+        return stats
+    if options.get("input_warp", "none") != "none" or options.get("prior_mean", "zero") != "zero":
+        raise ValueError("the replay does not model input_warp or prior_mean; use --no-replay")
 
     # The run's keys (make_scan_run, then GP-BO's ask).
     init_key, key = jax.random.split(key)
@@ -177,6 +191,7 @@ def diagnose(
         f"ascent from the ask: gain median {np.median(gain):.3f}, max {gain.max():.3f}, "
         f"face coordinates {faces.sum()} -> {local_faces.sum()}"
     )
+    return stats
 
 
 def main() -> None:
@@ -190,8 +205,17 @@ def main() -> None:
         "--no-replay", action="store_true", help="only each seed's regret and best point"
     )
     args = parser.parse_args()
-    for seed in args.seeds:
+    stats = [
         diagnose(args.method, args.problem, seed, args.budget, args.delta, not args.no_replay)
+        for seed in args.seeds
+    ]
+    regret, face_asks, face_coords, best_faces = (np.array(c) for c in zip(*stats, strict=True))
+    print(
+        f"\nover seeds {args.seeds}: regret mean {regret.mean():.3f}; model asks with a "
+        f"coordinate on a face {face_asks.mean():.0%} (per seed {face_asks.min():.0%}-"
+        f"{face_asks.max():.0%}), {face_coords.mean():.1f} face coordinates an ask; best point "
+        f"on a face in {int(np.sum(best_faces > 0))} of {len(stats)} seeds"
+    )
 
 
 if __name__ == "__main__":

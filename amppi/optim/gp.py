@@ -43,17 +43,22 @@ from amppi.optim.base import (
 from amppi.optim.batch import constant_liar
 from amppi.optim.gp_model import (
     HYPER_PRIORS,
+    INPUT_WARPS,
     KERNELS,
+    PRIOR_MEANS,
     HeteroscedasticFit,
     Kernel,
     Posterior,
     fit_heteroscedastic,
     fit_homoscedastic,
+    fit_homoscedastic_extended,
     heteroscedastic_noise_var,
     posterior,
     predict,
+    prior_mean_at,
     standardise,
     unpack_homoscedastic,
+    warp_inputs,
 )
 from amppi.optim.lbfgs import maximise_on_cube
 
@@ -89,12 +94,16 @@ class GPState(NamedTuple):
             next fit.
         fitted: ``()`` whether a fit has been made (``refit="once"`` then keeps it).
         hetero: the heteroscedastic fit of ``gp-hetero`` (``None`` for ``gp-homo``).
+        extra: ``(2 d + 2,)`` unconstrained input-warp and prior-mean parameters
+            (:func:`~amppi.optim.gp_model.unpack_extra`), used only with ``input_warp``
+            or ``prior_mean`` set.
     """
 
     obs: Observations
     hyper: Float[Array, " p"]
     fitted: Bool[Array, ""] | bool = False
     hetero: HeteroscedasticFit | None = None
+    extra: Float[Array, " q"] | None = None
 
 
 def _check_int(name: str, value: object, low: int) -> None:
@@ -171,6 +180,9 @@ class _Model(NamedTuple):
 
     fit: Callable[[Array, Array, Float[Array, "n d"], Array, Array, GPState], GPState]
     condition: Callable[[Float[Array, "n d"], Array, Array, GPState], Posterior]
+    # The inputs the posterior sees (``x`` under the fitted warp) and the prior mean.
+    warp: Callable[[Float[Array, "*b d"], GPState], Float[Array, "*b d"]] = lambda x, s: x
+    mean: Callable[[Float[Array, "*b d"], GPState], Float[Array, "*b"]] | None = None
 
 
 def _make_gp(
@@ -189,6 +201,7 @@ def _make_gp(
     acq_starts: str,
     acq_restarts: int,
     acq_steps: int,
+    acq_margin: float = 0.0,
 ) -> Optimiser:
     """GP-BO over :class:`GPState` with ``model``; options as in :func:`make_gp_homo`."""
     check_sizes(dim, budget, num_initial)
@@ -197,6 +210,9 @@ def _make_gp(
     _check_choice("refit", refit, REFITS)
     _check_choice("acq_sampler", acq_sampler, ACQ_SAMPLERS)
     _check_choice("acq_starts", acq_starts, ACQ_STARTS)
+    _check_float("acq_margin", acq_margin, strict=False)
+    if acq_margin >= 0.5:
+        raise ValueError(f"acq_margin must be < 0.5, got {acq_margin!r}")
     for name, value in (
         ("acq_samples", acq_samples),
         ("acq_restarts", acq_restarts),
@@ -237,6 +253,7 @@ def _make_gp(
             hyper=jnp.zeros(dim + 2),
             fitted=jnp.asarray(False),
             hetero=initial_hetero,
+            extra=jnp.zeros(2 * dim + 2),
         )
 
     def model_ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
@@ -257,15 +274,26 @@ def _make_gp(
         best = jnp.argmax(jnp.where(mask, y, -jnp.inf))
 
         def acq(points):
-            mean, var = predict(post, points, kernel)
+            mean, var = predict(post, model.warp(points, state), kernel)
+            if model.mean is not None:
+                mean = mean + model.mean(points, state)
             if acquisition == "logei":
                 return log_expected_improvement(mean, var, y[best])
             return mean + delta * jnp.sqrt(var)
 
+        if acq_margin > 0:  # search [m, 1 - m]^d: u in the unit cube is m + (1 - 2 m) u
+            inner = acq
+
+            def acq(points):
+                return inner(acq_margin + (1.0 - 2.0 * acq_margin) * points)
+
         raw = candidates(key_raw)
         chosen = choose_starts(key_starts, acq(raw))
-        starts = jnp.concatenate([x[best][None], raw[chosen]])
+        best_u = jnp.clip((x[best] - acq_margin) / (1.0 - 2.0 * acq_margin), 0.0, 1.0)
+        starts = jnp.concatenate([best_u[None] if acq_margin > 0 else x[best][None], raw[chosen]])
         point, _ = maximise_on_cube(lambda p: acq(p[None])[0], starts, acq_steps)
+        if acq_margin > 0:
+            point = acq_margin + (1.0 - 2.0 * acq_margin) * point
         return point, state
 
     def ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
@@ -314,6 +342,9 @@ def make_gp_homo(
     acq_starts: str = "top",
     acq_restarts: int = 10,
     acq_steps: int = 30,
+    input_warp: str = "none",
+    prior_mean: str = "zero",
+    acq_margin: float = 0.0,
 ) -> Optimiser:
     """GP-BO with homoscedastic Gaussian noise and UCB (BO_homo of Sec. 5.2).
 
@@ -350,30 +381,65 @@ def make_gp_homo(
         acq_restarts: L-BFGS starts of the acquisition maximisation, the best observed
             point included.
         acq_steps: L-BFGS iterations per acquisition start.
+        input_warp: ``"none"`` (the paper's) or ``"kumaraswamy"``: each input passes
+            through a Kumaraswamy CDF whose concentrations are fitted with the kernel's
+            hyper-parameters (:func:`~amppi.optim.gp_model.kumaraswamy_warp`, Snoek et
+            al. 2014's input warping). Measured on the synthetic benchmarks only
+            (``gp_search.md``, fifth session, second helper): worse on Hartmann6 and
+            Branin with the ``-map`` options, so not a default.
+        prior_mean: ``"zero"`` (the paper's) or ``"quadratic"``: the prior mean
+            ``m0 - c |x - 1/2|^2`` with ``c > 0`` and ``m0`` fitted with the kernel's
+            hyper-parameters (:func:`~amppi.optim.gp_model.prior_mean_at`; DNGO's and
+            BOCK's prior against boundary over-exploration). Measured as ``input_warp``:
+            with the ``-map`` options it halves the asks on the cube's faces and reaches
+            Optuna GP's Hartmann6 regret (paired p 0.027), but is neutral on Branin
+            (5 of 10 seeds better), so not (yet) a default.
+        acq_margin: the acquisition is maximised over ``[m, 1 - m]^d`` only (0: the
+            whole cube), so no ask lies on a face. Measured as ``input_warp``: the asks
+            go to the smaller box's faces instead; not a default.
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`.
     """
     _check_fit_options(kernel, hyper_prior, fit_restarts, fit_steps)
+    _check_choice("input_warp", input_warp, INPUT_WARPS)
+    _check_choice("prior_mean", prior_mean, PRIOR_MEANS)
     kernel_fn = KERNELS[kernel]
+    extended = input_warp != "none" or prior_mean != "zero"
 
     def fit(
         key_hyper: Array, key_svi: Array, x: Array, y: Array, mask: Array, state: GPState
     ) -> GPState:
         del key_svi
+        if extended:
+            hyper, extra = fit_homoscedastic_extended(
+                key_hyper, x, y, mask, state.hyper, state.extra, fit_restarts, fit_steps,
+                kernel=kernel_fn, hyper_prior=hyper_prior, input_warp=input_warp,
+                prior_mean=prior_mean,
+            )  # fmt: skip
+            return state._replace(hyper=hyper, extra=extra)
         hyper = fit_homoscedastic(
             key_hyper, x, y, mask, state.hyper, fit_restarts, fit_steps,
             kernel=kernel_fn, hyper_prior=hyper_prior,
         )  # fmt: skip
         return state._replace(hyper=hyper)
 
+    def warp(points: Array, state: GPState) -> Array:
+        return warp_inputs(points, state.extra, input_warp)
+
+    def mean(points: Array, state: GPState) -> Array:
+        return prior_mean_at(points, state.extra, prior_mean)
+
     def condition(x: Array, y: Array, mask: Array, state: GPState) -> Posterior:
+        if extended:
+            y = jnp.where(mask, y - mean(x, state), 0.0)
+            x = warp(x, state)
         return _homoscedastic_posterior(x, y, mask, state.hyper, kernel_fn)
 
     return _make_gp(
         dim,
         budget,
-        _Model(fit, condition),
+        _Model(fit, condition, warp, mean if prior_mean != "zero" else None),
         kernel_fn,
         None,
         num_initial=num_initial,
@@ -385,6 +451,7 @@ def make_gp_homo(
         acq_starts=acq_starts,
         acq_restarts=acq_restarts,
         acq_steps=acq_steps,
+        acq_margin=acq_margin,
     )
 
 

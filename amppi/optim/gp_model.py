@@ -52,13 +52,17 @@ from amppi.optim.lbfgs import multistart_minimise
 
 __all__ = [
     "HYPER_PRIORS",
+    "INPUT_WARPS",
     "JITTER",
+    "PRIOR_MEANS",
     "KERNELS",
     "HeteroscedasticFit",
     "Kernel",
     "Posterior",
     "fit_heteroscedastic",
     "fit_homoscedastic",
+    "fit_homoscedastic_extended",
+    "kumaraswamy_warp",
     "heteroscedastic_model",
     "heteroscedastic_noise_var",
     "log_marginal_likelihood",
@@ -66,9 +70,12 @@ __all__ = [
     "matern52_kernel",
     "posterior",
     "predict",
+    "prior_mean_at",
     "se_kernel",
     "standardise",
+    "unpack_extra",
     "unpack_homoscedastic",
+    "warp_inputs",
 ]
 
 # Bounds of the hyper-parameters, for targets standardised to unit variance on [0, 1]^d.
@@ -79,6 +86,15 @@ NOISE_VAR_BOUNDS = (1e-4, 2.0)
 JITTER = 1e-6
 # Scale of the Normal prior on the heteroscedastic noise model's slopes w and curvatures v.
 NOISE_COEF_SCALE = 3.0
+# Bounds of the Kumaraswamy warp's concentrations a, b (Snoek et al. 2014; 1 = no warp).
+WARP_BOUNDS = (0.25, 4.0)
+# Variance of the LogNormal(0, .) prior on a and b under hyper_prior="informative"
+# (BoTorch's ``Warp`` input transform's default concentration prior).
+WARP_LOG_VAR = 0.75
+# The warp is evaluated on [eps, 1 - eps] and rescaled, so its gradients stay finite.
+_WARP_EPS = 1e-6
+# Bounds of the quadratic prior mean's curvature c (standardised targets).
+MEAN_CURVATURE_BOUNDS = (1e-3, 1e1)
 # Fits never start on a bound, where the interval transform is infinite.
 _BOUND_MARGIN = 1e-3
 
@@ -158,6 +174,81 @@ def matern52_kernel(
 
 KERNELS: dict[str, Kernel] = {"se": se_kernel, "matern52": matern52_kernel}
 HYPER_PRIORS = ("flat", "informative")
+INPUT_WARPS = ("none", "kumaraswamy")
+PRIOR_MEANS = ("zero", "quadratic")
+
+
+def kumaraswamy_warp(
+    x: Float[Array, "*b d"], a: Float[Array, " d"], b: Float[Array, " d"]
+) -> Float[Array, "*b d"]:
+    """Kumaraswamy CDF ``1 - (1 - x^a)^b`` of each input (Snoek et al. 2014's input warping).
+
+    Monotone increasing for ``a, b > 0``; ``a = b = 1`` is the identity. It is evaluated
+    at ``eps + (1 - 2 eps) x`` (``eps = 1e-6``, as BoTorch's ``Warp`` does, so that its
+    gradients stay finite at the faces) and rescaled so that 0 maps to 0 and 1 to 1
+    exactly: ``[0, 1]`` onto ``[0, 1]``.
+    """
+
+    def cdf(u):
+        return 1.0 - (1.0 - u**a) ** b
+
+    low, high = cdf(_WARP_EPS), cdf(1.0 - _WARP_EPS)
+    return (cdf(_WARP_EPS + (1.0 - 2.0 * _WARP_EPS) * x) - low) / (high - low)
+
+
+def unpack_extra(
+    extra: Float[Array, " q"],
+) -> tuple[Float[Array, " d"], Float[Array, " d"], Float[Array, ""], Float[Array, ""]]:
+    """Unconstrained ``(2 d + 2,)`` extra parameters to ``(a, b, m0, c)``.
+
+    ``a, b`` (``(d,)`` each): the Kumaraswamy warp's concentrations within ``WARP_BOUNDS``
+    (zero maps to 1, no warp); ``m0``: the quadratic prior mean's constant (unbounded);
+    ``c``: its curvature within ``MEAN_CURVATURE_BOUNDS``.
+    """
+    dim = (extra.shape[0] - 2) // 2
+    return (
+        _from_unit(extra[:dim], WARP_BOUNDS),
+        _from_unit(extra[dim : 2 * dim], WARP_BOUNDS),
+        extra[-2],
+        _from_unit(extra[-1], MEAN_CURVATURE_BOUNDS),
+    )
+
+
+def warp_inputs(
+    x: Float[Array, "*b d"], extra: Float[Array, " q"] | None, input_warp: str
+) -> Float[Array, "*b d"]:
+    """``x`` under ``input_warp`` (one of :data:`INPUT_WARPS`) with ``extra``'s parameters."""
+    if input_warp == "none":
+        return x
+    a, b, _, _ = unpack_extra(extra)
+    return kumaraswamy_warp(x, a, b)
+
+
+def prior_mean_at(
+    x: Float[Array, "*b d"], extra: Float[Array, " q"] | None, prior_mean: str
+) -> Float[Array, "*b"]:
+    """The GP's prior mean at ``x``: zero, or ``m0 - c |x - 1/2|^2`` (``"quadratic"``).
+
+    The quadratic mean (``c > 0``) is highest at the cube's centre and lowest at its
+    corners, the prior DNGO (Snoek et al. 2015) and BOCK (Oh et al. 2018) use against the
+    over-exploration of the search box's boundary: far from the data the posterior mean
+    returns to it, so an unexplored corner is no longer as promising as the centre.
+    """
+    if prior_mean == "zero":
+        return jnp.zeros(x.shape[:-1])
+    _, _, m0, c = unpack_extra(extra)
+    return m0 - c * jnp.sum((x - 0.5) ** 2, axis=-1)
+
+
+def _log_extra_prior(
+    extra: Float[Array, " q"], hyper_prior: str, input_warp: str
+) -> Float[Array, ""]:
+    """LogNormal(0, 0.75) log density (up to a constant) of the warp's ``a, b`` under
+    ``"informative"``; zero otherwise (the quadratic mean has no prior beyond its bound)."""
+    if hyper_prior == "flat" or input_warp == "none":
+        return jnp.zeros(())
+    a, b, _, _ = unpack_extra(extra)
+    return -jnp.sum(jnp.log(a) ** 2 + jnp.log(b) ** 2) / (2.0 * WARP_LOG_VAR)
 
 
 def log_prior(
@@ -341,6 +432,50 @@ def fit_homoscedastic(
     starts = jax.random.normal(key, (num_restarts, init.shape[0])).at[0].set(init)
     best, _ = multistart_minimise(negative_log_posterior, starts, num_steps)
     return best
+
+
+def fit_homoscedastic_extended(
+    key: Array,
+    x: Float[Array, "n d"],
+    y: Float[Array, " n"],
+    mask: Bool[Array, " n"],
+    init: Float[Array, " p"],
+    extra_init: Float[Array, " q"],
+    num_restarts: int,
+    num_steps: int,
+    *,
+    kernel: Kernel = se_kernel,
+    hyper_prior: str = "flat",
+    input_warp: str = "none",
+    prior_mean: str = "zero",
+) -> tuple[Float[Array, " p"], Float[Array, " q"]]:
+    """:func:`fit_homoscedastic` with an input warp and / or a quadratic prior mean.
+
+    The kernel's hyper-parameters and the ``(2 d + 2,)`` extra parameters
+    (:func:`unpack_extra`; those an option leaves unused have no effect) are fitted
+    jointly, from ``(init, extra_init)`` and ``num_restarts - 1`` ``N(0, I)`` starts.
+
+    Returns:
+        ``(hyper, extra)``, unconstrained.
+    """
+    size = init.shape[0]
+
+    def negative_log_posterior(theta):
+        hyper, extra = theta[:size], theta[size:]
+        lengthscale, signal_var, noise_var = unpack_homoscedastic(hyper)
+        resid = jnp.where(mask, y - prior_mean_at(x, extra, prior_mean), 0.0)
+        noise = jnp.full(y.shape, noise_var)
+        post = posterior(
+            warp_inputs(x, extra, input_warp), resid, mask, lengthscale, signal_var, noise, kernel
+        )
+        prior = log_prior(lengthscale, signal_var, noise_var, hyper_prior)
+        prior = prior + _log_extra_prior(extra, hyper_prior, input_warp)
+        return -log_marginal_likelihood(post, resid) - prior
+
+    start = jnp.concatenate([init, extra_init])
+    starts = jax.random.normal(key, (num_restarts, start.shape[0])).at[0].set(start)
+    best, _ = multistart_minimise(negative_log_posterior, starts, num_steps)
+    return best[:size], best[size:]
 
 
 def heteroscedastic_noise_var(

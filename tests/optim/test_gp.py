@@ -131,6 +131,27 @@ def test_matern52_kernel_matches_its_closed_form_and_is_one_on_the_diagonal():
     np.testing.assert_allclose(k[0, 1], expected, rtol=1e-5)
 
 
+def test_kumaraswamy_warp_is_monotone_and_maps_the_unit_interval_onto_itself():
+    x = jnp.linspace(0.0, 1.0, 201)[:, None]
+    for a, b in ((0.25, 4.0), (1.0, 1.0), (4.0, 0.25), (2.0, 3.0)):
+        warped = np.asarray(gp_model.kumaraswamy_warp(x, jnp.array([a]), jnp.array([b])))[:, 0]
+        np.testing.assert_allclose(warped[[0, -1]], [0.0, 1.0], atol=1e-6)
+        assert np.all(np.diff(warped) >= 0) and np.all((warped >= 0) & (warped <= 1))
+    np.testing.assert_allclose(
+        gp_model.kumaraswamy_warp(x, jnp.ones(1), jnp.ones(1)), x, atol=1e-5
+    )  # a = b = 1, the start of a fit (zero unconstrained parameters), is no warp
+    a, b, _, _ = gp_model.unpack_extra(jnp.zeros(4))
+    np.testing.assert_allclose([a[0], b[0]], [1.0, 1.0], rtol=1e-6)
+
+
+def test_quadratic_prior_mean_is_highest_at_the_centre():
+    extra = jnp.zeros(2 * 2 + 2)
+    points = jnp.array([[0.5, 0.5], [0.2, 0.6], [0.0, 0.0], [1.0, 1.0]])
+    mean = np.asarray(gp_model.prior_mean_at(points, extra, "quadratic"))
+    assert mean[0] > mean[1] > mean[2] and mean[2] == pytest.approx(mean[3])
+    np.testing.assert_array_equal(gp_model.prior_mean_at(points, extra, "zero"), np.zeros(4))
+
+
 def test_model_keys_keep_the_old_split_and_a_distinct_roulette_key():
     # The default options reproduce the points of gp.py before issue 16 only with its split.
     key = jax.random.key(7)
@@ -273,6 +294,9 @@ def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
         (gp.make_gp_homo, {"hyper_prior": "gamma"}, "hyper_prior"),
         (gp.make_gp_homo, {"refit": "never"}, "refit"),
         (gp.make_gp_homo, {"acq_sampler": "halton"}, "acq_sampler"),
+        (gp.make_gp_homo, {"input_warp": "beta"}, "input_warp"),
+        (gp.make_gp_homo, {"prior_mean": "linear"}, "prior_mean"),
+        (gp.make_gp_homo, {"acq_margin": 0.5}, "acq_margin"),
         (gp.make_gp_hetero, {"acq_starts": "best"}, "acq_starts"),
         (gp.make_gp_hetero, {"svi_steps": 0}, "svi_steps"),
         (gp.make_gp_hetero, {"svi_learning_rate": 0.0}, "svi_learning_rate"),
