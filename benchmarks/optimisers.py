@@ -81,11 +81,13 @@ def parse_method(spec: str) -> tuple[str, dict[str, object]]:
     return name, parsed
 
 
-def bench_registry(spec: str, problem: Problem, seeds: int, budget: int) -> Row:
+def bench_registry(
+    spec: str, problem: Problem, seeds: int, budget: int, first_seed: int = 0
+) -> Row:
     name, options = parse_method(spec)
     opt = make(name, problem.box.ndim, budget, **options)
     run = jax.jit(make_scan_run(opt, objective(problem), budget))
-    keys = jax.random.split(jax.random.key(0), seeds)
+    keys = jax.random.split(jax.random.key(0), first_seed + seeds)[first_seed:]
     regrets, times = [], []
     for key in keys:
         start = time.perf_counter()
@@ -163,10 +165,10 @@ PEERS: dict[str, tuple[str, Callable[[Problem, int, int], float]]] = {
 }
 
 
-def bench_peer(name: str, problem: Problem, seeds: int, budget: int) -> Row:
+def bench_peer(name: str, problem: Problem, seeds: int, budget: int, first_seed: int = 0) -> Row:
     run = PEERS[name][1]
     regrets, times = [], []
-    for seed in range(seeds):
+    for seed in range(first_seed, first_seed + seeds):
         start = time.perf_counter()
         regrets.append(run(problem, seed, budget))
         times.append(time.perf_counter() - start)
@@ -240,6 +242,12 @@ def regret_table(rows: list[Row], problems: list[str]) -> str:
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="run seeds first..first+seeds-1 (fresh seeds for a confirmatory run)",
+    )
     parser.add_argument("--budget", type=int, default=50)
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=list(PROBLEMS))
     parser.add_argument(
@@ -273,7 +281,7 @@ def run_regrets(args: argparse.Namespace) -> tuple[list[Row], list[str]]:
             if method in skipped:
                 continue
             bench = bench_peer if method in PEERS else bench_registry
-            row = bench(method, PROBLEMS[problem], args.seeds, args.budget)
+            row = bench(method, PROBLEMS[problem], args.seeds, args.budget, args.first_seed)
             rows.append(row)
             print(
                 f"{problem:14s} {method:10s} regret {np.mean(row.regrets):.3f}"
@@ -321,7 +329,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(out[2], flush=True)
     out += [
         f"Simple regret of the noise-free function at the best observed point after "
-        f"{args.budget} evaluations, mean ± standard error over {args.seeds} seeds; time per "
+        f"{args.budget} evaluations, mean ± standard error over {args.seeds} seeds (from seed {args.first_seed}); time per "
         "run in seconds (first run includes compilation, warm is the mean of the others).",
         "",
     ]
