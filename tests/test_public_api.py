@@ -89,29 +89,11 @@ def _undocumented(module: str, name: str) -> str | None:
     return f"{module}.{name} is exported but not defined in its source"
 
 
-# Gaps in files another change is editing (the GP modules); remove each once documented.
-PENDING = {
-    "amppi.optim.gp.ACQUISITIONS",
-    "amppi.optim.gp.ACQ_SAMPLERS",
-    "amppi.optim.gp.ACQ_STARTS",
-    "amppi.optim.gp.REFITS",
-    "amppi.optim.gp.make_gp_hetero_map",  # documented at run time by map_variant
-    "amppi.optim.gp.make_gp_homo_map",
-    "amppi.optim.gp_model.HYPER_PRIORS",
-    "amppi.optim.gp_model.INPUT_WARPS",
-    "amppi.optim.gp_model.JITTER",  # a plain comment above it
-    "amppi.optim.gp_model.PRIOR_MEANS",
-    "amppi.optim.gp_model.KERNELS",
-    "amppi.optim.gp_model.Kernel",
-}
-
-
 @pytest.mark.parametrize("module", MODULES)
 def test_every_exported_name_is_documented(module):
     tree, _ = _tree(module)
     assert ast.get_docstring(tree), f"{module} has no module docstring"
     missing = [why for name in _exported(tree) or [] if (why := _undocumented(module, name))]
-    missing = [why for why in missing if why.split(":")[0].split(" ")[0] not in PENDING]
     assert not missing, "\n".join(missing)
 
 

@@ -78,9 +78,13 @@ __all__ = [
     "model_keys",
 ]
 
+#: ``refit`` options: fit the hyper-parameters at every ask, or once on the initial design.
 REFITS = ("always", "once")
+#: ``acquisition`` options: the paper's UCB (delta = 3) or log expected improvement.
 ACQUISITIONS = ("ucb", "logei")
+#: ``acq_sampler`` options: the points scored before L-BFGS, uniform or scrambled Sobol.
 ACQ_SAMPLERS = ("uniform", "sobol")
+#: ``acq_starts`` options: L-BFGS from the best-scored points, or a roulette draw.
 ACQ_STARTS = ("top", "roulette")
 
 
@@ -613,5 +617,8 @@ def map_variant(base: Callable[..., Optimiser], doc: str) -> Callable[..., Optim
     return factory
 
 
+#: ``gp-homo-map``: :func:`make_gp_homo` with MAP hyper-parameters and Optuna's acquisition
+#: search (:func:`map_variant`).
 make_gp_homo_map = map_variant(make_gp_homo, "GP-BO_homo ")
+#: ``gp-hetero-map``: :func:`make_gp_hetero` with the same options (:func:`map_variant`).
 make_gp_hetero_map = map_variant(make_gp_hetero, "GP-BO_hetero ")

@@ -82,7 +82,7 @@ __all__ = [
 LENGTHSCALE_BOUNDS = (1e-2, 1e1)
 SIGNAL_VAR_BOUNDS = (1e-2, 1e2)
 NOISE_VAR_BOUNDS = (1e-4, 2.0)
-# Added to the diagonal of every valid row, for float32 Cholesky factorisations.
+#: Added to the diagonal of every valid row, for float32 Cholesky factorisations.
 JITTER = 1e-6
 # Scale of the Normal prior on the heteroscedastic noise model's slopes w and curvatures v.
 NOISE_COEF_SCALE = 3.0
@@ -98,6 +98,7 @@ MEAN_CURVATURE_BOUNDS = (1e-3, 1e1)
 # Fits never start on a bound, where the interval transform is infinite.
 _BOUND_MARGIN = 1e-3
 
+#: ``k(x (n, d), x' (m, d), lengthscale (d,), signal variance ()) -> (n, m)`` covariances.
 Kernel = Callable[
     [Float[Array, "n d"], Float[Array, "m d"], Float[Array, " d"], Float[Array, ""]],
     Float[Array, "n m"],
@@ -172,9 +173,13 @@ def matern52_kernel(
     return signal_var * (1.0 + sqrt5r + (5.0 / 3.0) * r2) * jnp.exp(-sqrt5r)
 
 
+#: ``kernel`` options by name: the paper's squared exponential, or Matern 5/2.
 KERNELS: dict[str, Kernel] = {"se": se_kernel, "matern52": matern52_kernel}
+#: ``hyper_prior`` options: bounded maximum likelihood, or MAP under Optuna-like priors.
 HYPER_PRIORS = ("flat", "informative")
+#: ``input_warp`` options: none, or a fitted Kumaraswamy CDF per input (Snoek et al. 2014).
 INPUT_WARPS = ("none", "kumaraswamy")
+#: ``prior_mean`` options: zero, or a fitted quadratic ``m0 - c |x - 1/2|^2``.
 PRIOR_MEANS = ("zero", "quadratic")
 
 
