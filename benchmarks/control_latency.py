@@ -25,16 +25,18 @@ script runs every controller on the same pendulum in one process on one machine:
   the timed region) shows that no speed
   is bought with control quality.
 
-amppi appears twice: ``amppi realtime`` is :func:`amppi.control.realtime` (one
-ahead-of-time compiled program, the key and plan kept on the device, one transfer
-each way), ``amppi jit(step)`` is ``jax.jit(ctrl.step)`` with a ``fold_in`` key made per step
-(the issue's measurement). The profile table times the pieces of one amppi step as
-separately jitted programs on device-resident inputs (noise draw, theta draws,
-rollouts, weights and update, shift), the dispatch of a no-op program with the same
-arguments, the host-to-device and device-to-host transfers, and candidate cheaper
-samplers of the same distributions (other PRNG implementations, Box-Muller normals).
-A separately jitted piece also pays its own dispatch, so the pieces add up to more
-than the fused step.
+amppi appears twice: ``amppi realtime`` is :func:`amppi.control.realtime` (one ahead-of-
+time compiled program, the key and plan kept on the device, one transfer each way),
+``amppi jit(step)`` is ``jax.jit(ctrl.step)`` with a ``fold_in`` key made per step (the
+issue's measurement), and ``amppi in-scan`` is the same step inside one ``lax.scan``
+over the episode, the true system stepped in the scan (not host-synced: the rate a
+simulated experiment gets, the issue's in-scan target). The profile table times the
+pieces of one amppi step as separately jitted programs on device-resident inputs (noise
+draw, theta draws, rollouts, weights and update, shift), the dispatch of a no-op program
+with the same arguments, the host-to-device and device-to-host transfers, and candidate
+cheaper samplers of the same distributions (other PRNG implementations, Box-Muller
+normals). A separately jitted piece also pays its own dispatch, so the pieces add up to
+more than the fused step.
 
 Install the peers (not part of amppi's dependencies; jax-mppi 0.3.0 declares Python
 >= 3.12 but runs on 3.11, and its CUDA extension is not needed)::
@@ -391,6 +393,51 @@ def measure(runners: Sequence[Runner], setting: Setting) -> list[Row]:
     return rows
 
 
+def scan_latency(setting: Setting, example: np.ndarray) -> Row:
+    """amppi's control step inside one ``lax.scan`` over a whole episode (the true
+    system stepped in the same scan): the episode's wall time over its steps, the rate
+    a simulated or batched experiment gets; not host-synced. Median over the episodes
+    (each from :func:`start_states`), after one compile-and-run call."""
+    ctrl, params, psi = amppi_inputs(setting)
+    theta = jnp.asarray(TRUE_THETA)
+
+    @jax.jit
+    def episode(key, start):
+        def body(carry, key_t):
+            state, cstate = carry
+            action, cstate, _ = ctrl.step(key_t, cstate, state, params, psi)
+            reward = pendulum.reward(state, action, theta)
+            return (pendulum.step(state, action, theta), cstate), reward
+
+        keys = jax.random.split(key, setting.episode_length)
+        _, rewards = jax.lax.scan(body, (start, ctrl.init(key)), keys)
+        return rewards.sum()
+
+    starts = [jnp.asarray(s) for s in start_states(setting)]
+    begin = time.perf_counter()
+    jax.block_until_ready(episode(jax.random.key(setting.seed), starts[0]))
+    setup_s = time.perf_counter() - begin
+    seconds, returns = [], []
+    for i, start in enumerate(starts):
+        begin = time.perf_counter()
+        total = float(episode(jax.random.key(setting.seed + i), start))
+        seconds.append(time.perf_counter() - begin)
+        returns.append(total)
+    ms = 1e3 * np.asarray(seconds) / setting.episode_length
+    return Row(
+        controller="amppi in-scan",
+        version=version("amppi"),
+        note="ctrl.step inside one lax.scan over the episode: ms = episode time / steps",
+        median_ms=float(np.median(ms)),
+        p90_ms=float(np.percentile(ms, 90)),
+        mean_ms=float(ms.mean()),
+        timed_steps=setting.episode_length * len(starts),
+        mean_return=float(np.mean(returns)),
+        returns=returns,
+        setup_s=setup_s,
+    )
+
+
 def time_ms(fn: Callable, *args, repeats: int) -> float:
     """Median milliseconds of ``block_until_ready(fn(*args))`` after one warm-up call."""
     return 1e3 * median_seconds(fn, args, repeats)
@@ -626,6 +673,8 @@ def main(argv: Sequence[str] | None = None) -> list[Row]:
         args.peer_list, setting, example, args.torch_device, args.torch_threads
     )
     rows = measure(runners, setting) + failed
+    if "amppi" in args.peer_list:
+        rows.append(scan_latency(setting, example))
     pieces = []
     if "amppi" in args.peer_list:
         pieces = profile(setting, example, args.repeats, candidates=not args.quick)

@@ -12,7 +12,7 @@ from benchmarks import control_latency
 def test_quick_run_writes_latency_returns_and_profile(tmp_path):
     out = tmp_path / "latency"
     rows = control_latency.main(["--quick", "--peers", "amppi", "--out", str(out)])
-    assert [r.controller for r in rows] == ["amppi realtime", "amppi jit(step)"]
+    assert [r.controller for r in rows] == ["amppi realtime", "amppi jit(step)", "amppi in-scan"]
     for r in rows:
         assert r.timed_steps == 6 and len(r.returns) == 2  # 6 steps = 2 episodes of 3
         assert 0 < r.median_ms <= r.p90_ms
