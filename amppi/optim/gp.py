@@ -19,6 +19,7 @@ points are known; uniform points before) does:
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
 from collections.abc import Callable
@@ -35,7 +36,6 @@ from amppi.optim.base import (
     Optimiser,
     check_sizes,
     empty_observations,
-    forwards_options,
     record,
     uniform,
     valid_mask,
@@ -66,6 +66,7 @@ __all__ = [
     "ACQUISITIONS",
     "ACQ_SAMPLERS",
     "ACQ_STARTS",
+    "HOMO_MAP_OPTIONS",
     "MAP_OPTIONS",
     "REFITS",
     "GPState",
@@ -396,8 +397,9 @@ def make_gp_homo(
             hyper-parameters (:func:`~amppi.optim.gp_model.prior_mean_at`; DNGO's and
             BOCK's prior against boundary over-exploration). Measured as ``input_warp``:
             with the ``-map`` options it halves the asks on the cube's faces and reaches
-            Optuna GP's Hartmann6 regret (paired p 0.027), but is neutral on Branin
-            (5 of 10 seeds better), so not (yet) a default.
+            Optuna GP's Hartmann6 regret (paired p 0.027), neutral on Branin (5 of 10
+            seeds better); confirmed on fresh seeds, it is ``gp-homo-map``'s default
+            (:data:`HOMO_MAP_OPTIONS`), not ``gp-homo``'s (the paper's zero mean).
         acq_margin: the acquisition is maximised over ``[m, 1 - m]^d`` only (0: the
             whole cube), so no ask lies on a face. Measured as ``input_warp``: the asks
             go to the smaller box's faces instead; not a default.
@@ -478,6 +480,7 @@ def make_gp_hetero(
     acq_starts: str = "top",
     acq_restarts: int = 10,
     acq_steps: int = 30,
+    prior_mean: str = "zero",
 ) -> Optimiser:
     """GP-BO with log-quadratic input-dependent noise and UCB (BO_hetero of Sec. 5.2).
 
@@ -510,22 +513,41 @@ def make_gp_hetero(
         acq_starts: as for :func:`make_gp_homo`.
         acq_restarts: as for :func:`make_gp_homo`.
         acq_steps: as for :func:`make_gp_homo`.
+        prior_mean: ``"zero"`` (the paper's) or ``"quadratic"``, as for
+            :func:`make_gp_homo`: the mean is fitted with the homoscedastic fit that
+            starts the MAP fit, then held fixed while the noise model is fitted to the
+            residuals. Not a default of ``gp-hetero`` or ``gp-hetero-map``: measured on
+            the synthetic benchmarks in ``gp_search.md`` (sixth session).
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`.
     """
     _check_fit_options(kernel, hyper_prior, fit_restarts, fit_steps)
+    _check_choice("prior_mean", prior_mean, PRIOR_MEANS)
     _check_int("svi_steps", svi_steps, 1)
     _check_float("svi_learning_rate", svi_learning_rate, strict=True)
     kernel_fn = KERNELS[kernel]
 
+    quadratic = prior_mean != "zero"
+
+    def mean(points: Array, state: GPState) -> Array:
+        return prior_mean_at(points, state.extra, prior_mean)
+
     def fit(
         key_hyper: Array, key_svi: Array, x: Array, y: Array, mask: Array, state: GPState
     ) -> GPState:
-        hyper = fit_homoscedastic(
-            key_hyper, x, y, mask, state.hyper, fit_restarts, fit_steps,
-            kernel=kernel_fn, hyper_prior=hyper_prior,
-        )  # fmt: skip
+        if quadratic:  # the mean is fitted here and held fixed in the noise model's fit
+            hyper, extra = fit_homoscedastic_extended(
+                key_hyper, x, y, mask, state.hyper, state.extra, fit_restarts, fit_steps,
+                kernel=kernel_fn, hyper_prior=hyper_prior, prior_mean=prior_mean,
+            )  # fmt: skip
+            state = state._replace(extra=extra)
+            y = jnp.where(mask, y - mean(x, state), 0.0)
+        else:
+            hyper = fit_homoscedastic(
+                key_hyper, x, y, mask, state.hyper, fit_restarts, fit_steps,
+                kernel=kernel_fn, hyper_prior=hyper_prior,
+            )  # fmt: skip
         hetero = fit_heteroscedastic(
             key_svi, x, y, mask, hyper, svi_steps, svi_learning_rate,
             kernel=kernel_fn, hyper_prior=hyper_prior,
@@ -533,6 +555,8 @@ def make_gp_hetero(
         return state._replace(hyper=hyper, hetero=hetero)
 
     def condition(x: Array, y: Array, mask: Array, state: GPState) -> Posterior:
+        if quadratic:
+            y = jnp.where(mask, y - mean(x, state), 0.0)
         fit = state.hetero
         noise_var = heteroscedastic_noise_var(fit.noise_coef, x)
         hetero = posterior(x, y, mask, fit.lengthscale, fit.signal_var, noise_var, kernel_fn)
@@ -546,7 +570,7 @@ def make_gp_hetero(
     return _make_gp(
         dim,
         budget,
-        _Model(fit, condition),
+        _Model(fit, condition, mean=mean if quadratic else None),
         kernel_fn,
         initial,
         num_initial=num_initial,
@@ -567,7 +591,14 @@ MAP_OPTIONS = {
     "acq_samples": 2048,
     "acq_starts": "roulette",
 }
-"""The options the ``-map`` variants change (see :func:`map_variant`)."""
+"""The options both ``-map`` variants change (see :func:`map_variant`)."""
+
+HOMO_MAP_OPTIONS = MAP_OPTIONS | {"prior_mean": "quadratic"}
+"""``gp-homo-map``'s options: :data:`MAP_OPTIONS` and the quadratic prior mean, its default
+since the confirmatory run of ``benchmarks/results/gp_search.md`` (sixth session: on fresh
+seeds 10-29, Hartmann6 regret 0.611 -> 0.144, 17 of 20 seeds better, paired Wilcoxon
+p 2e-5; Branin 0.185 -> 0.110, 10 of 20, p 0.70 two-sided, by the rule written before
+the run)."""
 
 _MAP_DOC = """with MAP hyper-parameters and Optuna's acquisition search (ours, beside the paper's).
 
@@ -578,47 +609,47 @@ _MAP_DOC = """with MAP hyper-parameters and Optuna's acquisition search (ours, b
       Optuna's ``GPSampler`` fits) instead of the likelihood alone (the paper's ML-II);
     - ``acq_sampler = "sobol"``, ``acq_samples = 2048``, ``acq_starts = "roulette"``: the
       UCB's L-BFGS starts are drawn from 2048 shifted Sobol points by a roulette on
-      ``exp(acq - max)``, as Optuna's GP sampler chooses its starts.
+      ``exp(acq - max)``, as Optuna's GP sampler chooses its starts;{more}
 
-    The model and the acquisition (SE kernel, UCB with ``delta = 3``) stay the paper's.
+    The kernel and the acquisition (SE kernel, UCB with ``delta = 3``) stay the paper's.
 
     Where the defaults were chosen: on the synthetic benchmarks only (10 seeds, 50
-    evaluations; ``benchmarks/results/gp_search.md``), never on the sweep's Figure 3.
+    evaluations, then fresh seeds for a confirmatory run; ``benchmarks/results/
+    gp_search.md``), never on the sweep's Figure 3.
     """
 
+_QUADRATIC_DOC = """
+    - ``prior_mean = "quadratic"`` (:data:`HOMO_MAP_OPTIONS`): the prior mean ``m0 - c
+      |x - 1/2|^2`` fitted with the kernel, so that unexplored faces of the cube are no
+      longer as promising as its centre (the run that chose it is in that constant's
+      docstring)."""
 
-def map_variant(base: Callable[..., Optimiser], doc: str) -> Callable[..., Optimiser]:
-    """``base`` (:func:`make_gp_homo` or :func:`make_gp_hetero`) with :data:`MAP_OPTIONS` as
-    its defaults; every other option is forwarded (and listed in its signature)."""
 
-    @forwards_options(base)
-    def factory(
-        dim: int,
-        budget: int,
-        *,
-        hyper_prior: str = MAP_OPTIONS["hyper_prior"],
-        acq_sampler: str = MAP_OPTIONS["acq_sampler"],
-        acq_samples: int = MAP_OPTIONS["acq_samples"],
-        acq_starts: str = MAP_OPTIONS["acq_starts"],
-        **options: Any,
-    ) -> Optimiser:
-        return base(
-            dim,
-            budget,
-            hyper_prior=hyper_prior,
-            acq_sampler=acq_sampler,
-            acq_samples=acq_samples,
-            acq_starts=acq_starts,
-            **options,
-        )
+def map_variant(
+    base: Callable[..., Optimiser], doc: str, defaults: dict[str, Any] = MAP_OPTIONS
+) -> Callable[..., Optimiser]:
+    """``base`` (:func:`make_gp_homo` or :func:`make_gp_hetero`) with ``defaults`` (by
+    default :data:`MAP_OPTIONS`) as its defaults; every option is forwarded, and the
+    signature is ``base``'s with those defaults."""
 
+    def factory(dim: int, budget: int, **options: Any) -> Optimiser:
+        return base(dim, budget, **(defaults | options))
+
+    signature = inspect.signature(base)
+    factory.__signature__ = signature.replace(
+        parameters=[
+            p.replace(default=defaults[p.name]) if p.name in defaults else p
+            for p in signature.parameters.values()
+        ]
+    )
+    more = _QUADRATIC_DOC if defaults.get("prior_mean", "zero") != "zero" else ""
     factory.__name__ = factory.__qualname__ = f"{base.__name__}_map"
-    factory.__doc__ = doc + _MAP_DOC.format(base=base.__name__)
+    factory.__doc__ = doc + _MAP_DOC.format(base=base.__name__, more=more)
     return factory
 
 
-#: ``gp-homo-map``: :func:`make_gp_homo` with MAP hyper-parameters and Optuna's acquisition
-#: search (:func:`map_variant`).
-make_gp_homo_map = map_variant(make_gp_homo, "GP-BO_homo ")
-#: ``gp-hetero-map``: :func:`make_gp_hetero` with the same options (:func:`map_variant`).
+#: ``gp-homo-map``: :func:`make_gp_homo` with MAP hyper-parameters, Optuna's acquisition
+#: search and the quadratic prior mean (:func:`map_variant`, :data:`HOMO_MAP_OPTIONS`).
+make_gp_homo_map = map_variant(make_gp_homo, "GP-BO_homo ", HOMO_MAP_OPTIONS)
+#: ``gp-hetero-map``: :func:`make_gp_hetero` with :data:`MAP_OPTIONS` (:func:`map_variant`).
 make_gp_hetero_map = map_variant(make_gp_hetero, "GP-BO_hetero ")

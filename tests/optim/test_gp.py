@@ -259,6 +259,20 @@ def test_hetero_ask_returns_a_point_of_the_cube():
     assert bool(jnp.all(jnp.isfinite(state.hetero.noise_coef)))
 
 
+def test_hetero_quadratic_prior_mean_is_fitted_and_asks_near_the_peak():
+    opt = gp.make_gp_hetero(
+        2, CAPACITY, num_initial=3, svi_steps=20, prior_mean="quadratic", **SMALL
+    )
+    x = np.random.default_rng(3).uniform(size=(8, 2))
+    g = -4.0 * np.sum((x - 0.5) ** 2, axis=1)  # the quadratic mean's own shape
+    state = opt.init(jax.random.key(0))._replace(obs=observations(x, g, CAPACITY))
+    point, state = jax.jit(opt.ask)(jax.random.key(0), state)
+    _, _, _, curvature = gp_model.unpack_extra(state.extra)
+    assert float(curvature) > 1.0  # fitted: it starts at 0.1 (extra = 0)
+    assert float(jnp.max(jnp.abs(point - 0.5))) < 0.1
+    assert bool(jnp.all(jnp.isfinite(state.hetero.noise_coef)))
+
+
 def test_every_option_is_a_named_keyword():
     for factory in (gp.make_gp_homo, gp.make_gp_hetero):
         parameters = inspect.signature(factory).parameters.values()
@@ -280,6 +294,10 @@ def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
         assert {k: parameters[k].default for k in gp.MAP_OPTIONS} == gp.MAP_OPTIONS
         assert "fit_restarts" in registry.option_names(name)  # forwarded, and listed
     assert "svi_steps" in registry.option_names("gp-hetero-map")
+    homo_map = inspect.signature(registry.get("gp-homo-map")).parameters
+    hetero_map = inspect.signature(registry.get("gp-hetero-map")).parameters
+    assert homo_map["prior_mean"].default == "quadratic"  # the confirmatory run's rule
+    assert hetero_map["prior_mean"].default == "zero"
 
 
 @pytest.mark.parametrize(
@@ -298,6 +316,7 @@ def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
         (gp.make_gp_homo, {"prior_mean": "linear"}, "prior_mean"),
         (gp.make_gp_homo, {"acq_margin": 0.5}, "acq_margin"),
         (gp.make_gp_hetero, {"acq_starts": "best"}, "acq_starts"),
+        (gp.make_gp_hetero, {"prior_mean": "cubic"}, "prior_mean"),
         (gp.make_gp_hetero, {"svi_steps": 0}, "svi_steps"),
         (gp.make_gp_hetero, {"svi_learning_rate": 0.0}, "svi_learning_rate"),
     ],
