@@ -66,7 +66,6 @@ __all__ = [
     "ACQUISITIONS",
     "ACQ_SAMPLERS",
     "ACQ_STARTS",
-    "HOMO_MAP_OPTIONS",
     "MAP_OPTIONS",
     "REFITS",
     "GPState",
@@ -399,7 +398,7 @@ def make_gp_homo(
             with the ``-map`` options it halves the asks on the cube's faces and reaches
             Optuna GP's Hartmann6 regret (paired p 0.027), neutral on Branin (5 of 10
             seeds better); confirmed on fresh seeds, it is ``gp-homo-map``'s default
-            (:data:`HOMO_MAP_OPTIONS`), not ``gp-homo``'s (the paper's zero mean).
+            (:data:`MAP_OPTIONS`), not ``gp-homo``'s (the paper's zero mean).
         acq_margin: the acquisition is maximised over ``[m, 1 - m]^d`` only (0: the
             whole cube), so no ask lies on a face. Measured as ``input_warp``: the asks
             go to the smaller box's faces instead; not a default.
@@ -516,8 +515,8 @@ def make_gp_hetero(
         prior_mean: ``"zero"`` (the paper's) or ``"quadratic"``, as for
             :func:`make_gp_homo`: the mean is fitted with the homoscedastic fit that
             starts the MAP fit, then held fixed while the noise model is fitted to the
-            residuals. Not a default of ``gp-hetero`` or ``gp-hetero-map``: measured on
-            the synthetic benchmarks in ``gp_search.md`` (sixth session).
+            residuals. ``gp-hetero-map``'s default (:data:`MAP_OPTIONS`, chosen
+            on the synthetic benchmarks), not ``gp-hetero``'s (the paper's zero mean).
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`.
@@ -590,17 +589,17 @@ MAP_OPTIONS = {
     "acq_sampler": "sobol",
     "acq_samples": 2048,
     "acq_starts": "roulette",
+    "prior_mean": "quadratic",
 }
-"""The options both ``-map`` variants change (see :func:`map_variant`)."""
+"""The options the ``-map`` variants change (see :func:`map_variant`). ``prior_mean`` is
+among them since the confirmatory runs of ``benchmarks/results/gp_search.md`` (sixth
+session, 20 fresh paired seeds 10-29, 50 evaluations, a rule written before each run):
+``gp-homo-map`` Hartmann6 regret 0.611 -> 0.144 (17 of 20 seeds better, Wilcoxon p 2e-5),
+Branin 0.185 -> 0.110 (10 of 20, p 0.70: not worse); ``gp-hetero-map`` Hartmann6 0.867 ->
+0.130 (20 of 20, p 1e-6), Branin 0.232 -> 0.135 (10 of 20, p 0.6)."""
 
-HOMO_MAP_OPTIONS = MAP_OPTIONS | {"prior_mean": "quadratic"}
-"""``gp-homo-map``'s options: :data:`MAP_OPTIONS` and the quadratic prior mean, its default
-since the confirmatory run of ``benchmarks/results/gp_search.md`` (sixth session: on fresh
-seeds 10-29, Hartmann6 regret 0.611 -> 0.144, 17 of 20 seeds better, paired Wilcoxon
-p 2e-5; Branin 0.185 -> 0.110, 10 of 20, p 0.70 two-sided, by the rule written before
-the run)."""
-
-_MAP_DOC = """with MAP hyper-parameters and Optuna's acquisition search (ours, beside the paper's).
+_MAP_DOC = """with MAP hyper-parameters, Optuna's acquisition search and a quadratic prior
+    mean (ours, beside the paper's).
 
     What it changes in :func:`{base}`, whose other defaults it keeps:
 
@@ -609,47 +608,41 @@ _MAP_DOC = """with MAP hyper-parameters and Optuna's acquisition search (ours, b
       Optuna's ``GPSampler`` fits) instead of the likelihood alone (the paper's ML-II);
     - ``acq_sampler = "sobol"``, ``acq_samples = 2048``, ``acq_starts = "roulette"``: the
       UCB's L-BFGS starts are drawn from 2048 shifted Sobol points by a roulette on
-      ``exp(acq - max)``, as Optuna's GP sampler chooses its starts;{more}
+      ``exp(acq - max)``, as Optuna's GP sampler chooses its starts;
+    - ``prior_mean = "quadratic"``: the prior mean ``m0 - c |x - 1/2|^2``, fitted with the
+      kernel, so that the cube's unexplored faces are no longer as promising as its
+      centre (the paper's GP has a zero mean).
 
     The kernel and the acquisition (SE kernel, UCB with ``delta = 3``) stay the paper's.
 
     Where the defaults were chosen: on the synthetic benchmarks only (10 seeds, 50
-    evaluations, then fresh seeds for a confirmatory run; ``benchmarks/results/
-    gp_search.md``), never on the sweep's Figure 3.
+    evaluations, then fresh seeds for a confirmatory run; :data:`MAP_OPTIONS`,
+    ``benchmarks/results/gp_search.md``), never on the sweep's Figure 3.
     """
 
-_QUADRATIC_DOC = """
-    - ``prior_mean = "quadratic"`` (:data:`HOMO_MAP_OPTIONS`): the prior mean ``m0 - c
-      |x - 1/2|^2`` fitted with the kernel, so that unexplored faces of the cube are no
-      longer as promising as its centre (the run that chose it is in that constant's
-      docstring)."""
 
-
-def map_variant(
-    base: Callable[..., Optimiser], doc: str, defaults: dict[str, Any] = MAP_OPTIONS
-) -> Callable[..., Optimiser]:
-    """``base`` (:func:`make_gp_homo` or :func:`make_gp_hetero`) with ``defaults`` (by
-    default :data:`MAP_OPTIONS`) as its defaults; every option is forwarded, and the
-    signature is ``base``'s with those defaults."""
+def map_variant(base: Callable[..., Optimiser], doc: str) -> Callable[..., Optimiser]:
+    """``base`` (:func:`make_gp_homo` or :func:`make_gp_hetero`) with :data:`MAP_OPTIONS` as
+    its defaults; every option is forwarded, and the signature is ``base``'s with those
+    defaults."""
 
     def factory(dim: int, budget: int, **options: Any) -> Optimiser:
-        return base(dim, budget, **(defaults | options))
+        return base(dim, budget, **(MAP_OPTIONS | options))
 
     signature = inspect.signature(base)
     factory.__signature__ = signature.replace(
         parameters=[
-            p.replace(default=defaults[p.name]) if p.name in defaults else p
+            p.replace(default=MAP_OPTIONS[p.name]) if p.name in MAP_OPTIONS else p
             for p in signature.parameters.values()
         ]
     )
-    more = _QUADRATIC_DOC if defaults.get("prior_mean", "zero") != "zero" else ""
     factory.__name__ = factory.__qualname__ = f"{base.__name__}_map"
-    factory.__doc__ = doc + _MAP_DOC.format(base=base.__name__, more=more)
+    factory.__doc__ = doc + _MAP_DOC.format(base=base.__name__)
     return factory
 
 
 #: ``gp-homo-map``: :func:`make_gp_homo` with MAP hyper-parameters, Optuna's acquisition
-#: search and the quadratic prior mean (:func:`map_variant`, :data:`HOMO_MAP_OPTIONS`).
-make_gp_homo_map = map_variant(make_gp_homo, "GP-BO_homo ", HOMO_MAP_OPTIONS)
-#: ``gp-hetero-map``: :func:`make_gp_hetero` with :data:`MAP_OPTIONS` (:func:`map_variant`).
+#: search and the quadratic prior mean (:func:`map_variant`).
+make_gp_homo_map = map_variant(make_gp_homo, "GP-BO_homo ")
+#: ``gp-hetero-map``: :func:`make_gp_hetero` with the same options (:func:`map_variant`).
 make_gp_hetero_map = map_variant(make_gp_hetero, "GP-BO_hetero ")

@@ -294,10 +294,8 @@ def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
         assert {k: parameters[k].default for k in gp.MAP_OPTIONS} == gp.MAP_OPTIONS
         assert "fit_restarts" in registry.option_names(name)  # forwarded, and listed
     assert "svi_steps" in registry.option_names("gp-hetero-map")
-    homo_map = inspect.signature(registry.get("gp-homo-map")).parameters
-    hetero_map = inspect.signature(registry.get("gp-hetero-map")).parameters
-    assert homo_map["prior_mean"].default == "quadratic"  # the confirmatory run's rule
-    assert hetero_map["prior_mean"].default == "zero"
+    for name in ("gp-homo", "gp-hetero"):  # the paper's zero mean
+        assert inspect.signature(registry.get(name)).parameters["prior_mean"].default == "zero"
 
 
 @pytest.mark.parametrize(
