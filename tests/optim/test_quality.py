@@ -18,9 +18,14 @@ BUDGET, SEEDS = 50, 8
 # Lighter model fits than the paper's defaults, to fit CI's budget; the GP settings give the
 # same mean regret as the defaults here (0.194 and 0.193 over these 8 seeds).
 GP_FAST = dict(fit_restarts=2, fit_steps=30, acq_samples=256, acq_restarts=4, acq_steps=20)
-# BORE-MLP keeps its defaults (mean regret 0.25 here; random search: 1.09). Before its
-# local screen (0.12 then), 200 epochs left its logits below the saturation cap and the
-# mean regret rose to 1.07.
+# The BORE variants keep their defaults. The paper's BORE-MLP (Algorithm 3 as described:
+# multi-start argmax of the classifier, no local screen) does not beat random search here:
+# mean regret 2.64 against 1.09 (sixth session, 2026-12-16); its improved variant
+# bore-mlp-local, which screens Gaussian perturbations of the best point first, does. The
+# expected failure is strict, so a change that makes the paper's method pass is seen.
+PAPER_BORE_MLP_LOSES = pytest.mark.xfail(
+    strict=True, reason="the paper's BORE-MLP: 2.64 against random's 1.09 on noise-free Branin"
+)
 QUALITY_OPTIONS = {
     "gp-homo": GP_FAST,
     "gp-hetero": {**GP_FAST, "svi_steps": 100},
@@ -45,7 +50,14 @@ def mean_regret(name: str) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n for n in NAMES if n != "random"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=PAPER_BORE_MLP_LOSES) if n == "bore-mlp" else n
+        for n in NAMES
+        if n != "random"
+    ],
+)
 def test_beats_random_search_on_branin(name: str) -> None:
     regret, baseline = mean_regret(name), mean_regret("random")
     print(f"{name}: mean regret {regret:.3f}, random {baseline:.3f}")
