@@ -296,8 +296,9 @@ FLAGS: tuple[tuple[str, dict], ...] = (
             type=float,
             metavar="SECONDS",
             help="restart the sweep (it resumes) when no iteration has finished for this long "
-            "(or 10x the longest iteration so far) while the process sat idle: jaxlib's CPU "
-            "runtime can hang in a long scan; 0 never restarts (default: %(default)s)",
+            "(or 10x the longest idle wait for an iteration so far) while the process sat "
+            "idle: jaxlib's CPU runtime can hang in a long scan; 0 never restarts (default: "
+            "%(default)s)",
         ),
     ),
     (

@@ -288,7 +288,7 @@ def run_group(
     Resumes from the group's checkpoint where there is one
     (see :func:`experiments.resume.resume_from`).
     With ``on_stall``, a :class:`~experiments.watchdog.StallWatchdog` calls it when no
-    iteration finishes for ``config.stall_timeout`` seconds (or 10x the longest).
+    iteration finishes for ``config.stall_timeout`` seconds (or 10x the longest idle wait).
 
     Returns:
         The group's timing for the manifest.

@@ -72,8 +72,13 @@ class ComputeCPUTime:
 class StallWatchdog:
     """Calls ``on_stall(seconds)`` once if no :meth:`beat` comes for too long, idly.
 
-    Too long is ``max(timeout_s, 10 x the longest gap between beats so far)``, so a
-    system whose iterations take minutes is not mistaken for a hung one. Idly: the
+    Too long is ``max(timeout_s, 10 x the longest wait between beats so far)``, so a
+    system whose iterations take minutes is not mistaken for a hung one. A wait is a
+    gap's wall time less the CPU time computed in it: a GPU iteration is all wait, a
+    CPU iteration or a compilation almost none. (Whole gaps counted, the compilation
+    before the first beat lifted the limit to 10x the compile time: a restarted CPU
+    sweep that hung after its first iterations waited over 10 minutes, not
+    ``timeout_s``. Busy gaps need no allowance: they are never idle.) Idly: the
     computing threads used less than a tenth of that wall time in CPU time (the hang
     leaves every one asleep), so a slow CPU run that is computing is never restarted.
     A GPU run waits with little CPU time, so there the wall-time limit alone decides.
@@ -102,7 +107,7 @@ class StallWatchdog:
         self.on_stall = on_stall
         self.clock = clock
         self.cpu_clock = ComputeCPUTime() if cpu_clock is None else cpu_clock
-        self.longest_gap = 0.0
+        self.longest_wait = 0.0
         self.last = clock()
         self.last_cpu = self.cpu_clock()
         self.fired = False
@@ -110,12 +115,13 @@ class StallWatchdog:
         self._thread = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
 
     def limit(self) -> float:
-        return max(self.timeout_s, 10.0 * self.longest_gap)
+        return max(self.timeout_s, 10.0 * self.longest_wait)
 
     def beat(self) -> None:
-        now = self.clock()
-        self.longest_gap = max(self.longest_gap, now - self.last)
-        self.last, self.last_cpu = now, self.cpu_clock()
+        now, cpu = self.clock(), self.cpu_clock()
+        wait = (now - self.last) - (cpu - self.last_cpu)
+        self.longest_wait = max(self.longest_wait, wait)
+        self.last, self.last_cpu = now, cpu
 
     def stalled(self) -> float | None:
         """The idle wall seconds if the run counts as stuck now, else ``None``."""

@@ -52,6 +52,20 @@ def test_the_limit_grows_with_the_longest_iteration():
     assert dog.limit() == 600.0
 
 
+def test_a_busy_compilation_does_not_lift_the_limit():
+    clocks = Clocks()
+    dog = clocks.watchdog(5.0)
+    clocks.wall, clocks.cpu = 100.0, 100.0  # compilation: busy, 100 s
+    assert not dog.poll()
+    dog.beat()
+    for _ in range(3):  # 1 s iterations
+        clocks.wall += 1.0
+        dog.beat()
+    assert dog.limit() == 10.0  # 10 x the 1 s waits, not 10 x the 100 s compilation
+    clocks.wall += 10.5  # then a hang: idle past 10 x the longest iteration
+    assert dog.stalled() == pytest.approx(10.5)
+
+
 @pytest.mark.parametrize("timeout", [0, -1.0, float("nan")])
 def test_a_non_positive_timeout_is_rejected(timeout):
     with pytest.raises(ValueError, match="timeout_s must be > 0"):
@@ -66,10 +80,10 @@ def test_a_slow_run_that_computes_is_not_a_stall():
     clocks.wall = 120.0  # a minute more asleep: 55 s of CPU in 120 s is still busy
     assert dog.stalled() is None
     dog.beat()
-    clocks.wall = 1300.0  # then 1180 s without an iteration or CPU time: stuck
-    assert dog.limit() == 1200.0 and dog.stalled() is None
-    clocks.wall = 1400.0
-    assert dog.stalled() == 1280.0
+    clocks.wall = 700.0  # then 580 s without an iteration or CPU time: stuck
+    assert dog.limit() == 650.0 and dog.stalled() is None  # 10 x the 65 s not computing
+    clocks.wall = 800.0
+    assert dog.stalled() == 680.0
 
 
 def test_the_background_thread_calls_on_stall_and_stops():
