@@ -5,12 +5,12 @@ on (a Panda step 1.4 s instead of 3 ms), so CPU runs turn them off. The flag is
 unknown to GPU builds of XLA, which abort on it, so it is only set where no CUDA
 plugin for jaxlib is installed.
 
-Long CPU runs hung inside jaxlib 0.10.2's runtime: a 50-iteration 7-method sweep
-stopped at a random iteration in 4 of 7 runs, in ``block_until_ready`` with every XLA
-thread idle on a futex (gdb; a lost wake-up). Synchronous dispatch and single-threaded
-Eigen did not avoid it; turning XNNPACK off (:data:`JAXLIB_0_10_CPU_FLAGS`, set for
-jaxlib 0.10 only, where it was measured) did in 4 of 4 runs. ``experiments.watchdog``
-restarts a sweep that stalls all the same, and it resumes.
+Long CPU runs hung inside jaxlib 0.10.2's runtime. The cause, found on 2026-12-16, is
+a deadlock of its batched LAPACK kernels on XLA's thread pool, which
+:mod:`amppi.linalg` avoids. Before it was found, turning XNNPACK off
+(:data:`JAXLIB_0_10_CPU_FLAGS`, set for jaxlib 0.10 only) had let 4 of 4 long sweeps
+finish against 3 of 7; the flags stay so that CPU results keep their values.
+``experiments.watchdog`` still restarts a sweep that stalls, and it resumes.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ __all__ = ["CPU_FLAGS", "JAXLIB_0_10_CPU_FLAGS", "configure", "cpu_flags"]
 
 #: Set on every CPU run: XLA's fusion emitters off (the module docstring).
 CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false"
-#: Added on CPU runs under jaxlib 0.10: XNNPACK off (the hang of the module docstring).
+#: Added on CPU runs under jaxlib 0.10: XNNPACK off (the module docstring says why).
 JAXLIB_0_10_CPU_FLAGS = (
     "--xla_cpu_use_xnnpack=false --xla_cpu_experimental_xnn_fusion_type= "
     "--xla_cpu_experimental_ynn_fusion_type="

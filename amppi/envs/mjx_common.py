@@ -21,6 +21,8 @@ import numpy as np
 from jaxtyping import Array, Float, Scalar
 from mujoco import mjx
 
+from amppi import linalg
+
 __all__ = [
     "DEFAULT_SOLVER",
     "SOLVER_TYPES",
@@ -275,7 +277,7 @@ def scale_mass(model: mjx.Model, basis: MassBasis, scale: Scalar) -> mjx.Model:
     Returns:
         The scaled model.
     """
-    inv_mass = jnp.linalg.inv(scale * basis.rigid + jnp.diag(basis.armature))
+    inv_mass = linalg.inv(scale * basis.rigid + jnp.diag(basis.armature))
     dof_invweight0 = jnp.diagonal(inv_mass)
     # diagonal of J M^-1 J' per body: 3 translational then 3 rotational entries
     diag = jnp.einsum("bin,nm,bim->bi", basis.jac, inv_mass, basis.jac)

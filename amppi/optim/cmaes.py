@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from amppi import linalg
 from amppi.optim.base import Optimiser, check_int, check_positive, check_sizes, uniform
 
 __all__ = [
@@ -175,7 +176,7 @@ def initial_state(dim: int, popsize: int, sigma0: float) -> CMAESState:
 
 def _eigen(cov: Float[Array, "d d"]) -> tuple[Float[Array, "d d"], Float[Array, " d"]]:
     """``C = B diag(D^2) B^T``: eigenvectors ``B`` and standard deviations ``D``."""
-    eigvals, basis = jnp.linalg.eigh(cov)
+    eigvals, basis = linalg.eigh(cov)
     return basis, jnp.sqrt(jnp.maximum(eigvals, 1e-20))
 
 

@@ -47,6 +47,7 @@ from numpyro.infer.autoguide import AutoDelta
 from numpyro.infer.initialization import init_to_value
 from numpyro.optim import optax_to_numpyro
 
+from amppi import linalg
 from amppi.optim.base import Observations, valid_mask
 from amppi.optim.lbfgs import multistart_minimise
 
@@ -343,8 +344,8 @@ def posterior(
         kernel: one of :data:`KERNELS`' values.
     """
     cov = _covariance(x, mask, lengthscale, signal_var, noise_var, kernel)
-    chol = jnp.linalg.cholesky(cov)
-    alpha = jax.scipy.linalg.cho_solve((chol, True), y)
+    chol = linalg.cholesky(cov)
+    alpha = linalg.cho_solve(chol, y)
     return Posterior(x, mask, chol, alpha, lengthscale, signal_var)
 
 
@@ -372,7 +373,7 @@ def predict(
         post.mask[None, :], kernel(x_star, post.x, post.lengthscale, post.signal_var), 0.0
     )
     mean = k_star @ post.alpha
-    v = jax.scipy.linalg.solve_triangular(post.chol, k_star.T, lower=True)
+    v = linalg.solve_triangular(post.chol, k_star.T)
     var = post.signal_var - jnp.sum(v**2, axis=0)
     return mean, jnp.maximum(var, 1e-12)
 
@@ -517,7 +518,8 @@ def heteroscedastic_model(
     term on the noise variance at the cube's centre, ``floor + exp(c)``.
     Likelihood: ``y ~ N(0, K + diag(sigma_n^2(x)))`` over the valid rows, with
     ``sigma_n^2`` from :func:`heteroscedastic_noise_var`; invalid rows are decoupled
-    unit-variance rows with target zero, a constant.
+    unit-variance rows with target zero, a constant. It enters as a ``numpyro.factor``,
+    :func:`log_marginal_likelihood` (which leaves that constant out).
 
     Args:
         x: ``(n, d)`` inputs.
@@ -548,10 +550,10 @@ def heteroscedastic_model(
         centre_noise = NOISE_VAR_BOUNDS[0] + jnp.exp(noise_bias)
         numpyro.factor("hyper_prior", log_prior(lengthscale, signal_var, centre_noise, hyper_prior))
     noise_var = heteroscedastic_noise_var(jnp.concatenate([noise_bias[None], noise_shape]), x)
-    cov = _covariance(x, mask, lengthscale, signal_var, noise_var, kernel)
-    numpyro.sample(
-        "y", dist.MultivariateNormal(jnp.zeros_like(y), scale_tril=jnp.linalg.cholesky(cov)), obs=y
-    )
+    # the Gaussian likelihood as a factor, not numpyro's MultivariateNormal: its solves
+    # are jax.scipy's, which can deadlock jaxlib 0.10 on the CPU (amppi.linalg)
+    post = posterior(x, y, mask, lengthscale, signal_var, noise_var, kernel)
+    numpyro.factor("y", log_marginal_likelihood(post, y))
 
 
 def fit_heteroscedastic(
