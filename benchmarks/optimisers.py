@@ -329,8 +329,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(out[2], flush=True)
     out += [
         f"Simple regret of the noise-free function at the best observed point after "
-        f"{args.budget} evaluations, mean ± standard error over {args.seeds} seeds (from seed {args.first_seed}); time per "
-        "run in seconds (first run includes compilation, warm is the mean of the others).",
+        f"{args.budget} evaluations, mean ± standard error over {args.seeds} seeds "
+        f"(from seed {args.first_seed}); time per run in seconds (first run includes "
+        "compilation, warm is the mean of the others).",
         "",
     ]
     rows, skipped = run_regrets(args)
