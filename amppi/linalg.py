@@ -14,8 +14,9 @@ matrix: a ``vmap`` over them becomes a ``lax.map`` (``jax.custom_batching.custom
 which calls the same LAPACK routine on the same matrices, so the values equal the batched
 call's. Their derivatives are the standard ones (:func:`cholesky`, :func:`solve_triangular`)
 written with matrix products against an inverse computed on the primal side, so reverse
-mode never transposes a batched solve. Elsewhere (GPUs, jaxlib >= 0.11) they are
-``jnp.linalg`` / ``jax.scipy.linalg`` unchanged.
+mode never transposes a batched solve; only first derivatives are right on this path
+(the inverse is held constant), which is all the fits here take. Elsewhere (GPUs,
+jaxlib >= 0.11) they are ``jnp.linalg`` / ``jax.scipy.linalg`` unchanged.
 """
 
 from __future__ import annotations
