@@ -106,9 +106,9 @@ def _solve_lower_jvp(trans, primals, tangents):
     (lower_factor, b), (factor_dot, b_dot) = primals, tangents
     x = _solve_lower_safe(lower_factor, b, trans)
     inverse = _lower_inverse(lower_factor)
+    factor_dot = jnp.tril(factor_dot)  # only L's lower triangle is read
     if trans:
         inverse, factor_dot = inverse.T, factor_dot.T
-    factor_dot = jnp.tril(factor_dot) if not trans else jnp.triu(factor_dot)
     return x, inverse @ (b_dot - factor_dot @ x)
 
 
@@ -132,7 +132,7 @@ def solve_triangular(
 def cho_solve(lower_factor: Float[Array, "n n"], b: Float[Array, "n ..."]) -> Float[Array, "n ..."]:
     """``A^-1 b`` from ``A``'s lower Cholesky factor (``jax.scipy.linalg.cho_solve``)."""
     if one_matrix_per_call():
-        return solve_triangular(lower_factor, solve_triangular(lower_factor, b), transpose=True)
+        return _solve_lower_safe(lower_factor, _solve_lower_safe(lower_factor, b, 0), 1)
     return jax.scipy.linalg.cho_solve((lower_factor, True), b)
 
 
