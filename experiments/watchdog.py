@@ -2,11 +2,13 @@
 
 jaxlib 0.10.2's CPU runtime sometimes never returned from a long scan: in about half of
 the 50-iteration, 7-method pendulum sweeps on the 2-core VM, at a random iteration, with
-the main thread in ``CpuPjRtRawLoadedExecutable::Execute``. The cause (gdb, 2026-12-16):
-batched LAPACK kernels waiting on XLA's thread pool for chunks that no free thread runs;
-:mod:`amppi.linalg` keeps amppi's own calls out of it, but LAPACK calls made by other
-code (MJX's, a user's) can still hang. A hung XLA call cannot be cancelled, but a sweep
-resumes from its finished work, so the remedy is to start the process again:
+the main thread in ``CpuPjRtRawLoadedExecutable::Execute``. The cause found in the GP-BO
+sweeps' hangs (gdb, 2026-12-16; the earlier hangs, with the same main-thread stack, were
+not re-examined): batched LAPACK kernels waiting on XLA's thread pool for chunks that no
+free thread runs. :mod:`amppi.linalg` keeps amppi's own calls out of it; LAPACK calls
+made by other code (MJX's, a user's) can still hang. A hung XLA call cannot be
+cancelled, but a sweep resumes from its finished work, so the remedy is to start the
+process again:
 :class:`StallWatchdog` notices that no iteration has finished for too long while the
 computation sat idle, and :func:`restart_sweep` replaces the process with a fresh
 ``python -m experiments.sweep`` on the same arguments.
