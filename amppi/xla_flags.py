@@ -5,11 +5,12 @@ on (a Panda step 1.4 s instead of 3 ms), so CPU runs turn them off. The flag is
 unknown to GPU builds of XLA, which abort on it, so it is only set where no CUDA
 plugin for jaxlib is installed.
 
-Long CPU runs hung inside jaxlib 0.10.2's runtime. The cause, found on 2026-12-16, is
-a deadlock of its batched LAPACK kernels on XLA's thread pool, which
-:mod:`amppi.linalg` avoids. Before it was found, turning XNNPACK off
-(:data:`JAXLIB_0_10_CPU_FLAGS`, set for jaxlib 0.10 only) had let 4 of 4 long sweeps
-finish against 3 of 7; the flags stay so that CPU results keep their values.
+Long CPU runs hung inside jaxlib 0.10.2's runtime. The cause found in the GP-BO sweeps'
+hangs on 2026-12-16 is a deadlock of its batched LAPACK kernels on XLA's thread pool,
+which :mod:`amppi.linalg` avoids (earlier hangs were not re-examined). Before it was
+found, turning XNNPACK off (:data:`JAXLIB_0_10_CPU_FLAGS`, set for jaxlib 0.10 only) had
+let 4 of 4 long sweeps finish against 3 of 7; the flags stay so that CPU results keep
+their values.
 ``experiments.watchdog`` still restarts a sweep that stalls, and it resumes.
 """
 
