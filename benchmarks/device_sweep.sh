@@ -6,7 +6,7 @@
 # code of that commit from .snap/CODE (CODE: the 12-digit hash benchmarks/pin_code.sh
 # prints; carry .snap/CODE). The compiled programs persist in .jax_cache_gpu/SYSTEM (JAX's
 # cache, keyed by program and device): it comes back as $OUT/jax_cache.tgz when under
-# 15 MiB; unpack it here and carry .jax_cache_gpu to skip the next call's compiles on a GPU
+# 15 MiB compressed; unpack it here and carry .jax_cache_gpu to skip the next call's compiles on a GPU
 # of the same kind (FetchReach's take about 260 s a process).
 # Expects benchmarks/device_setup.sh to have been sourced.
 set -u
@@ -27,6 +27,10 @@ start=$(date +%s)
   | tee "$OUT/$system.log"
 echo "$system sweep: rc=${PIPESTATUS[0]} wall $(( $(date +%s) - start )) s" | tee -a "$OUT/$system.log"
 [ -d "$run" ] && tar czf "$OUT/$system.tgz" "$run"
-if [ -d "$JAX_CACHE_DIR" ] && [ "$(du -sm "$JAX_CACHE_DIR" | cut -f1)" -lt 15 ]; then
+if [ -d "$JAX_CACHE_DIR" ]; then
   tar czf "$OUT/jax_cache.tgz" -C "$repo" "$(realpath --relative-to="$repo" "$JAX_CACHE_DIR")"
+  echo "compile cache: $(du -sh "$JAX_CACHE_DIR" | cut -f1), $(du -sh "$OUT/jax_cache.tgz" | cut -f1) compressed" \
+    | tee -a "$OUT/$system.log"
+  # What comes back from $OUT is at most 16 MiB a file.
+  [ "$(du -sm "$OUT/jax_cache.tgz" | cut -f1)" -lt 15 ] || rm "$OUT/jax_cache.tgz"
 fi
