@@ -110,6 +110,7 @@ class Setting:
     episodes: int
     warmup: int
     seed: int
+    period_ms: float = 0.0
 
 
 @dataclasses.dataclass
@@ -175,6 +176,18 @@ class AmppiRealtime(Runner):
     def act(self, observation: np.ndarray) -> np.ndarray:
         action, self.carry = self.rt.step(self.carry, observation)
         return action
+
+
+class AmppiPredraw(AmppiRealtime):
+    name = "amppi realtime predraw"
+    note = "amppi.control.realtime(predraw=True): the next step's draws after the action"
+
+    def __init__(self, setting: Setting, example: np.ndarray):
+        ctrl, self.params, self.psi = amppi_inputs(setting)
+        self.seed = setting.seed
+        self.rt = realtime(ctrl, example, self.params, self.psi, predraw=True)
+        self.carry = self.rt.init(jax.random.key(self.seed), self.params, self.psi)
+        self.rt.warmup(self.carry, example, setting.warmup)
 
 
 class AmppiJitStep(Runner):
@@ -319,6 +332,7 @@ def make_runners(
     builders: dict[str, list[tuple[str, Callable[[], Runner]]]] = {
         "amppi": [
             ("amppi realtime", lambda: AmppiRealtime(setting, example)),
+            ("amppi realtime predraw", lambda: AmppiPredraw(setting, example)),
             ("amppi jit(step)", lambda: AmppiJitStep(setting, example)),
         ],
         "pytorch_mppi": [
@@ -362,6 +376,7 @@ def measure(runners: Sequence[Runner], setting: Setting) -> list[Row]:
 
     latencies = {r.name: [] for r in runners}
     returns = {r.name: [] for r in runners}
+    period = setting.period_ms / 1e3
     for episode, start in enumerate(start_states(setting)):
         for runner in runners:
             runner.reset(episode)
@@ -372,6 +387,7 @@ def measure(runners: Sequence[Runner], setting: Setting) -> list[Row]:
                 latencies[runner.name].append(time.perf_counter() - begin)
                 next_state, reward = true_system(state, action)
                 state, total = np.asarray(next_state), total + float(reward)
+                wait_until(begin + period)
             returns[runner.name].append(total)
     rows = []
     for runner in runners:
@@ -391,6 +407,12 @@ def measure(runners: Sequence[Runner], setting: Setting) -> list[Row]:
             )
         )
     return rows
+
+
+def wait_until(deadline: float) -> None:
+    """Sleep until ``time.perf_counter()`` reaches ``deadline`` (the next control tick)."""
+    while (left := deadline - time.perf_counter()) > 0:
+        time.sleep(left)
 
 
 def scan_latency(setting: Setting, example: np.ndarray) -> Row:
@@ -565,6 +587,11 @@ def markdown(
 ) -> str:
     """The latency table (against pytorch_mppi where measured) and the profile table."""
     base = next((r.median_ms for r in rows if r.controller == "pytorch_mppi" and r.median_ms), None)
+    period = (
+        f"a step every {setting.period_ms:g} ms (a fixed control rate)"
+        if setting.period_ms
+        else "steps back to back"
+    )
     lines = [
         device,
         "",
@@ -573,7 +600,7 @@ def markdown(
         f"{setting.theta_std})); {setting.episodes} episodes of {setting.episode_length} steps "
         "from the same start states (hanging at rest, then gym reset draws), interleaved "
         "across controllers. Latency: one host-synced control step (host observation in, "
-        "host action out), over every step of "
+        f"host action out), {period}, over every step of "
         "the episodes after each controller's warm-up. Return: mean over the episodes (higher "
         "is better). Only ratios within one run compare.",
         "",
@@ -622,6 +649,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps per controller")
     parser.add_argument("--repeats", type=int, default=200, help="calls per profiled piece")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--period-ms",
+        type=float,
+        default=0.0,
+        help="control period: each step starts one period after the last (0: back to back)",
+    )
     parser.add_argument("--torch-device", default="cpu", help="pytorch_mppi's device")
     parser.add_argument(
         "--torch-threads", type=int, default=0, help="torch CPU threads (0: torch's default)"
@@ -635,6 +668,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for name in ("num_samples", "horizon", "steps", "episode_length", "repeats"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if not (math.isfinite(args.period_ms) and args.period_ms >= 0):
+        parser.error(f"--period-ms must be >= 0, got {args.period_ms}")
     for name in ("warmup", "torch_threads"):
         if getattr(args, name) < 0:
             parser.error(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
@@ -660,6 +695,7 @@ def main(argv: Sequence[str] | None = None) -> list[Row]:
         episodes=math.ceil(args.steps / args.episode_length),
         warmup=args.warmup,
         seed=args.seed,
+        period_ms=args.period_ms,
     )
     load_before = os.getloadavg()
     versions = {p: version(DISTRIBUTIONS[p]) for p in PEERS}

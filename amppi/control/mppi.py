@@ -41,6 +41,7 @@ from amppi.distributions import THETA_SAMPLERS, GammaParams, sample_theta
 
 __all__ = [
     "Controller",
+    "Draws",
     "MPPIConfig",
     "MPPIInfo",
     "MPPIParams",
@@ -185,8 +186,27 @@ class MPPIInfo(NamedTuple):
     all_nonfinite: Bool[Array, ""]
 
 
+class Draws(NamedTuple):
+    """The random numbers of one control step (steps 1 and 2 of the module docstring).
+
+    They depend on the key and psi only, not on the observed state or the plan, so a
+    real-time loop can draw them before the observation arrives
+    (:func:`amppi.control.realtime`, ``predraw=True``).
+
+    Attributes:
+        normals: ``(K, T, A)`` standard normals; the noise is ``sigma_eps * normals``.
+        thetas: ``(K, P)`` the rollouts' model parameters, ``theta_k ~ Gamma(psi)`` (Eq. 5).
+    """
+
+    normals: Float[Array, "K T A"]
+    thetas: Float[Array, "K P"]
+
+
 class Controller(NamedTuple):
-    """An MPPI controller, built by :func:`mppi`: two pure, jittable functions.
+    """An MPPI controller, built by :func:`mppi`: pure, jittable functions.
+
+    ``step(key, ...)`` is ``step_with(draw(key, psi), ...)``: the same program, split
+    where the random numbers end.
 
     Attributes:
         init: ``init(key) -> MPPIState``, the first plan ``(T, A)`` (zero action,
@@ -194,11 +214,19 @@ class Controller(NamedTuple):
         step: ``step(key, cstate, state, params, psi) -> (action, cstate, info)``: one
             control step from the observed ``state``, the action ``(A,)``, the shifted
             plan and :class:`MPPIInfo`.
+        draw: ``draw(key, psi) -> Draws``, the step's random numbers.
+        step_with: ``step_with(draws, cstate, state, params) -> (action, cstate, info)``,
+            the step from given :class:`Draws`.
     """
 
     init: Callable[[Array], MPPIState]
     step: Callable[
         [Array, MPPIState, State, MPPIParams, GammaParams],
+        tuple[Float[Array, " A"], MPPIState, MPPIInfo],
+    ]
+    draw: Callable[[Array, GammaParams], Draws]
+    step_with: Callable[
+        [Draws, MPPIState, State, MPPIParams],
         tuple[Float[Array, " A"], MPPIState, MPPIInfo],
     ]
 
@@ -343,16 +371,19 @@ def mppi(
         nominal = jnp.broadcast_to(jnp.clip(0.0, low, high), (horizon, action_dim))
         return MPPIState(nominal=nominal)
 
-    def step(
-        key: Array, cstate: MPPIState, state: State, params: MPPIParams, psi: GammaParams
-    ) -> tuple[Float[Array, " A"], MPPIState, MPPIInfo]:
+    def draw(key: Array, psi: GammaParams) -> Draws:
         noise_key, theta_key = jax.random.split(key)
+        normals = jax.random.normal(noise_key, (num_samples, horizon, action_dim), low.dtype)
+        thetas = sample_theta(theta_key, psi, num_samples, config.theta_sampler)
+        return Draws(normals=normals, thetas=thetas)
+
+    def step_with(
+        draws: Draws, cstate: MPPIState, state: State, params: MPPIParams
+    ) -> tuple[Float[Array, " A"], MPPIState, MPPIInfo]:
         nominal = cstate.nominal
-        noise = params.noise_std * split_rollouts(
-            jax.random.normal(noise_key, (num_samples, horizon, action_dim), nominal.dtype)
-        )
+        noise = params.noise_std * split_rollouts(draws.normals.astype(nominal.dtype))
         perturbed = jnp.clip(nominal + noise, low, high)
-        thetas = split_rollouts(sample_theta(theta_key, psi, num_samples, config.theta_sampler))
+        thetas = split_rollouts(draws.thetas)
         costs = split_rollouts(jax.vmap(cost_of, in_axes=(None, 0, 0))(state, perturbed, thetas))
         weights = mppi_weights(costs, nominal, perturbed, params)
         all_nonfinite = ~jnp.any(weights > 0)
@@ -368,4 +399,9 @@ def mppi(
         )
         return action, MPPIState(nominal=shifted), info
 
-    return Controller(init=init, step=step)
+    def step(
+        key: Array, cstate: MPPIState, state: State, params: MPPIParams, psi: GammaParams
+    ) -> tuple[Float[Array, " A"], MPPIState, MPPIInfo]:
+        return step_with(draw(key, psi), cstate, state, params)
+
+    return Controller(init=init, step=step, draw=draw, step_with=step_with)

@@ -25,6 +25,18 @@ result, so the plan and key the real loop starts from are untouched::
 
 phi and psi live in the carry as traced values: :meth:`RealtimeController.retune`
 changes them without recompiling.
+
+**Drawing ahead** (``realtime(..., predraw=True)``). A step's random numbers, the
+``(K, T, A)`` normals and the ``(K, P)`` theta draws (:class:`~amppi.control.Draws`),
+depend on the key and psi only, not on the observation. With ``predraw`` the carry
+holds the next step's draws: :meth:`RealtimeController.step` runs the step from them,
+fetches the action, and only then dispatches a second compiled program that draws for
+the step after. JAX dispatches it asynchronously, so it runs while the caller applies the
+action and waits for the next observation, and the time from observation to action no
+longer contains the draws (on the pendulum at K = 1000, T = 15, about half of a step on a
+CPU, ``benchmarks/RESULTS.md``). It pays off only where the loop leaves that much idle
+time between steps (a fixed control rate); back to back, the next step waits for the
+draws. The keys are split as without it, so both give the same actions.
 """
 
 from __future__ import annotations
@@ -37,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool
 
-from amppi.control.mppi import Controller, MPPIParams, MPPIState
+from amppi.control.mppi import Controller, Draws, MPPIParams, MPPIState
 from amppi.distributions import GammaParams
 
 __all__ = ["RealtimeCarry", "RealtimeController", "realtime"]
@@ -47,13 +59,15 @@ class RealtimeCarry(NamedTuple):
     """What stays on the device between real-time control steps.
 
     Attributes:
-        key: the PRNG key the next step splits.
+        key: the PRNG key the next step splits (its second half draws the step).
         plan: the controller state (the ``(T, A)`` nominal plan).
         params: phi, the MPPI temperature and noise std (traced).
         psi: the Gamma mean and std of theta, ``(P,)`` each (traced).
         all_nonfinite: ``()`` True when the last step found no finite rollout and kept
             its plan (:class:`~amppi.control.MPPIInfo`); read it only when needed, as
             reading it is a transfer.
+        draws: with ``predraw``, the next step's random numbers, drawn from ``key``
+            and ``psi``; ``None`` without it.
     """
 
     key: Array
@@ -61,6 +75,7 @@ class RealtimeCarry(NamedTuple):
     params: MPPIParams
     psi: GammaParams
     all_nonfinite: Bool[Array, ""]
+    draws: Draws | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,11 +84,14 @@ class RealtimeController:
 
     Build it with :func:`realtime`. ``compiled`` maps ``(carry, observation)`` to
     ``(action, carry)`` on the device; it is compiled for threefry keys (the default
-    ``jax.random.key``), so :meth:`init` takes one.
+    ``jax.random.key``), so :meth:`init` takes one. ``compiled_draw`` (with
+    ``predraw``, else ``None``) maps the carry's key and psi to the draws of the step
+    that key starts.
     """
 
     controller: Controller
     compiled: Any
+    compiled_draw: Any = None
 
     def init(self, key: Array, params: MPPIParams, psi: GammaParams) -> RealtimeCarry:
         """The carry of a new episode: the controller's initial plan, on the device."""
@@ -85,7 +103,13 @@ class RealtimeController:
             psi=GammaParams(jnp.asarray(psi.mean), jnp.asarray(psi.std)),
             all_nonfinite=jnp.asarray(False),
         )
-        return jax.device_put(carry)
+        return self._draw(jax.device_put(carry))
+
+    def _draw(self, carry: RealtimeCarry) -> RealtimeCarry:
+        """With ``predraw``, the carry holding the draws of the step its key starts."""
+        if self.compiled_draw is None:
+            return carry
+        return carry._replace(draws=self.compiled_draw(carry.key, carry.psi))
 
     def step(self, carry: RealtimeCarry, observation: Any) -> tuple[np.ndarray, RealtimeCarry]:
         """One control step: the host observation in, the ``(A,)`` host action out.
@@ -97,10 +121,12 @@ class RealtimeController:
 
         Returns:
             The action to apply as a NumPy ``(A,)`` array, and the next carry (on the
-            device; nothing of it is transferred).
+            device; nothing of it is transferred). With ``predraw`` the next step's
+            draws are dispatched after the action is fetched and may still be running.
         """
         action, carry = self.compiled(carry, observation)
-        return np.asarray(action), carry
+        action = np.asarray(action)
+        return action, self._draw(carry)
 
     def warmup(self, carry: RealtimeCarry, observation: Any, calls: int = 3) -> None:
         """Run ``calls`` steps from ``carry`` and discard them (one-time run-time costs).
@@ -112,12 +138,17 @@ class RealtimeController:
             _, carry = self.step(carry, observation)
 
     def retune(self, carry: RealtimeCarry, params: MPPIParams, psi: GammaParams) -> RealtimeCarry:
-        """The carry with new phi and psi (same shapes: no recompilation)."""
+        """The carry with new phi and psi (same shapes: no recompilation).
+
+        With ``predraw`` the next step's theta draws are redrawn under the new psi,
+        from the same key.
+        """
         tuned = MPPIParams(jnp.asarray(params.temperature), jnp.asarray(params.noise_std))
-        return carry._replace(
+        carry = carry._replace(
             params=jax.device_put(tuned),
             psi=jax.device_put(GammaParams(jnp.asarray(psi.mean), jnp.asarray(psi.std))),
         )
+        return self._draw(carry)
 
 
 def realtime(
@@ -125,6 +156,8 @@ def realtime(
     example_observation: Any,
     example_params: MPPIParams,
     example_psi: GammaParams,
+    *,
+    predraw: bool = False,
 ) -> RealtimeController:
     """Compile ``controller.step`` for host-synced real-time use (ahead of time).
 
@@ -135,9 +168,12 @@ def realtime(
             (host or device arrays); its values are not used.
         example_params, example_psi: phi and psi of the shapes the real loop will use
             (e.g. scalar temperature and noise std, ``(P,)`` psi).
+        predraw: draw each step's random numbers after the previous step's action is
+            out, off the path from observation to action (module docstring); the
+            actions are the same.
 
     Returns:
-        A :class:`RealtimeController` whose program is already compiled.
+        A :class:`RealtimeController` whose programs are already compiled.
 
     Example (the pendulum; any simulator's NumPy state works the same)::
 
@@ -164,8 +200,25 @@ def realtime(
         )
         return action, carry._replace(key=key, plan=plan, all_nonfinite=info.all_nonfinite)
 
+    def step_from_draws(carry: RealtimeCarry, observation: Any):
+        key, _ = jax.random.split(carry.key)  # the second half drew carry.draws
+        action, plan, info = controller.step_with(
+            carry.draws, carry.plan, observation, carry.params
+        )
+        return action, carry._replace(key=key, plan=plan, all_nonfinite=info.all_nonfinite)
+
+    def draw_next(key: Array, psi: GammaParams) -> Draws:
+        _, step_key = jax.random.split(key)
+        return controller.draw(step_key, psi)
+
     shell = RealtimeController(controller=controller, compiled=None)
     example_carry = shell.init(jax.random.key(0), example_params, example_psi)
     observation = jax.tree.map(jnp.asarray, example_observation)
-    compiled = jax.jit(one_step).lower(example_carry, observation).compile()
+    if not predraw:
+        compiled = jax.jit(one_step).lower(example_carry, observation).compile()
+        return dataclasses.replace(shell, compiled=compiled)
+    compiled_draw = jax.jit(draw_next).lower(example_carry.key, example_carry.psi).compile()
+    shell = dataclasses.replace(shell, compiled_draw=compiled_draw)
+    example_carry = shell.init(jax.random.key(0), example_params, example_psi)
+    compiled = jax.jit(step_from_draws).lower(example_carry, observation).compile()
     return dataclasses.replace(shell, compiled=compiled)

@@ -61,3 +61,25 @@ def test_all_nonfinite_is_carried_on_the_device():
     action, carry = rt.step(rt.init(jax.random.key(0), PARAMS, PSI), np.zeros(1, np.float32))
     assert bool(carry.all_nonfinite)
     np.testing.assert_array_equal(action, [0.0])  # the initial zero plan is kept
+
+
+def test_predraw_gives_the_same_actions_and_redraws_theta_on_retune(rt):
+    ahead = realtime(_controller(), np.zeros(1, np.float32), PARAMS, PSI, predraw=True)
+    plain = rt.init(jax.random.key(5), PARAMS, PSI)
+    drawn = ahead.init(jax.random.key(5), PARAMS, PSI)
+    assert plain.draws is None
+    _, step_key = jax.random.split(drawn.key)
+    expected = jax.jit(ahead.controller.draw)(step_key, PSI)
+    np.testing.assert_array_equal(drawn.draws.normals, expected.normals)
+    np.testing.assert_array_equal(drawn.draws.thetas, expected.thetas)
+    observation = np.array([0.25], np.float32)
+    for t in range(4):
+        if t == 2:  # a new psi: the already drawn thetas must follow it
+            psi = GammaParams(jnp.array([3.0]), jnp.array([0.2]))
+            plain, drawn = rt.retune(plain, PARAMS, psi), ahead.retune(drawn, PARAMS, psi)
+            assert float(jnp.mean(drawn.draws.thetas)) > 2.0
+        a_plain, plain = rt.step(plain, observation)
+        a_drawn, drawn = ahead.step(drawn, observation)
+        np.testing.assert_allclose(a_drawn, a_plain, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(drawn.plan.nominal, plain.plan.nominal, rtol=1e-6, atol=1e-7)
+        observation = observation + a_plain
