@@ -25,8 +25,10 @@ script runs every controller on the same pendulum in one process on one machine:
   the timed region) shows that no speed
   is bought with control quality.
 
-amppi appears twice: ``amppi realtime`` is :func:`amppi.control.realtime` (one ahead-of-
-time compiled program, the key and plan kept on the device, one transfer each way),
+amppi appears several times: ``amppi realtime`` is :func:`amppi.control.realtime` (one
+ahead-of-time compiled program, the key and plan kept on the device, one transfer each
+way), ``amppi realtime predraw`` the same with ``predraw=True`` (the next step's random
+numbers drawn after the action is out),
 ``amppi jit(step)`` is ``jax.jit(ctrl.step)`` with a ``fold_in`` key made per step (the
 issue's measurement), and ``amppi in-scan`` is the same step inside one ``lax.scan``
 over the episode, the true system stepped in the scan (not host-synced: the rate a
@@ -58,6 +60,9 @@ pytorch_mppi then runs on ``cuda``)::
         --out benchmarks/results/control_latency_cpu
     python -m benchmarks.control_latency --num-samples 1000 --horizon 15 --torch-device cuda \\
         --out benchmarks/results/control_latency_gpu
+
+``--period-ms P`` starts each step P ms after the last (a fixed control rate: the idle
+time in which ``predraw`` draws); by default the steps run back to back.
 
 ``--quick`` shrinks everything (K = 16, T = 4, 2 episodes of 3 steps, no candidate
 samplers) for the CPU smoke test. Writes ``OUT.md`` (the tables) and ``OUT.json`` (every
