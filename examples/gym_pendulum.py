@@ -5,9 +5,12 @@ with the rod length as the uncertain parameter. This script tunes MPPI on it wit
 :func:`amppi.tune`, then drives a system amppi did not write, ``gymnasium.make(
 "Pendulum-v1")``, in a plain Python loop: gym's observation ``(cos th, sin th, thdot)``
 becomes our state ``(th, thdot)`` with ``th = atan2(sin, cos)``, and our ``(1,)`` torque
-is gym's action. The untuned controller, at the centre of the search ranges, drives the
-same episode for comparison, and every step checks that our model predicts gym's next
-state and reward.
+is gym's action. The controller is the tuned step compiled for such a loop
+(:meth:`~amppi.tuning.TunedController.realtime`: NumPy state in, NumPy action out, each
+step's random numbers drawn while gym steps). The untuned controller, at the centre of
+the search ranges, drives the same episode for comparison through the same compiled
+step (``rt.retune``), and every step checks that our model predicts gym's next state and
+reward.
 
     python examples/gym_pendulum.py                 # well under a minute on 2 CPU cores
     python examples/gym_pendulum.py --method bore-mlp --iterations 30
@@ -30,14 +33,14 @@ import amppi  # noqa: E402
 from amppi.envs import pendulum  # noqa: E402
 
 
-def to_state(observation: np.ndarray) -> jax.Array:
+def to_state(observation: np.ndarray) -> np.ndarray:
     """gym's ``(3,) = (cos th, sin th, thdot)`` as our ``(2,) = (th, thdot)``."""
     cos, sin, thdot = (float(v) for v in observation)
-    return jnp.array([np.arctan2(sin, cos), thdot], jnp.float32)
+    return np.array([np.arctan2(sin, cos), thdot], np.float32)
 
 
-def drive(step, cstate, seed: int, steps: int, task) -> dict:
-    """One gym episode under ``step(key, cstate, state) -> (action, cstate, info)``.
+def drive(rt, carry, seed: int, steps: int, task) -> dict:
+    """One gym episode under ``rt.step(carry, state) -> (action, carry)``.
 
     Returns:
         ``{"return": sum of gym's rewards, "model_error": the largest gap between our
@@ -48,10 +51,10 @@ def drive(step, cstate, seed: int, steps: int, task) -> dict:
     observation, _ = env.reset(seed=seed)
     true_theta = jnp.asarray(task.true_theta)
     total, model_error, reward_error = 0.0, 0.0, 0.0
-    for t in range(steps):
+    for _ in range(steps):
         state = to_state(observation)
-        action, cstate, _ = step(jax.random.key(t), cstate, state)
-        observation, gym_reward, terminated, truncated, _ = env.step(np.asarray(action))
+        action, carry = rt.step(carry, state)
+        observation, gym_reward, terminated, truncated, _ = env.step(action)
         predicted = task.env.step(state, action, true_theta)
         gap = np.array(predicted - to_state(observation))
         gap[0] = float(pendulum.angle_normalize(gap[0]))
@@ -100,19 +103,14 @@ def main(argv: list[str] | None = None) -> dict:
     )
     print(result.summary())
     tuned = result.controller(args.method)
-    # one compiled step for both controllers: phi and psi are its traced arguments
-    step = jax.jit(tuned.controller.step)
+    # one compiled step for both controllers: phi and psi live in its carry
+    rt, carry = tuned.realtime(jax.random.key(0), np.zeros(2, np.float32), predraw=True)
+    rt.warmup(carry, np.zeros(2, np.float32))
     # the untuned controller: the centre of every search range
-    untuned = result.task.decode(jnp.full((result.task.space.ndim,), 0.5))
+    untuned = rt.retune(carry, *result.task.decode(jnp.full((result.task.space.ndim,), 0.5)))
     outcome = {"result": result}
-    for name, (params, psi) in (("tuned", (tuned.params, tuned.psi)), ("untuned", untuned)):
-        outcome[name] = drive(
-            lambda key, c, s, params=params, psi=psi: step(key, c, s, params, psi),
-            tuned.init(jax.random.key(0)),
-            args.gym_seed,
-            args.gym_steps,
-            result.task,
-        )
+    for name, start in (("tuned", carry), ("untuned", untuned)):
+        outcome[name] = drive(rt, start, args.gym_seed, args.gym_steps, result.task)
     for name in ("tuned", "untuned"):
         run = outcome[name]
         print(

@@ -12,7 +12,15 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from amppi.control import Controller, MPPIInfo, MPPIParams, MPPIState
+from amppi.control import (
+    Controller,
+    MPPIInfo,
+    MPPIParams,
+    MPPIState,
+    RealtimeCarry,
+    RealtimeController,
+    realtime,
+)
 from amppi.distributions import GammaParams
 from amppi.envs.base import Task
 from amppi.loop import (
@@ -64,6 +72,27 @@ class TunedController(NamedTuple):
     ) -> tuple[Float[Array, " A"], MPPIState, MPPIInfo]:
         """One control step from the observed ``state``: ``(action (A,), cstate, info)``."""
         return self.controller.step(key, cstate, state, self.params, self.psi)
+
+    def realtime(
+        self, key: Array, example_observation: Any, *, predraw: bool = False
+    ) -> tuple[RealtimeController, RealtimeCarry]:
+        """The tuned step compiled for host-synced use, and its first carry.
+
+        :func:`amppi.control.realtime` for this controller at the tuned phi and psi:
+        NumPy observation in, NumPy ``(A,)`` action out, one transfer each way;
+        ``predraw`` draws each step's random numbers before its observation arrives.
+
+        Args:
+            key: the PRNG key of the episode (its plan and every step's draws).
+            example_observation: a state of the shapes and dtypes the loop will pass.
+            predraw: see :func:`amppi.control.realtime`.
+
+        Returns:
+            ``(rt, carry)``: drive the system with ``action, carry = rt.step(carry,
+            observation)``; ``rt.retune(carry, params, psi)`` swaps phi and psi.
+        """
+        rt = realtime(self.controller, example_observation, self.params, self.psi, predraw=predraw)
+        return rt, rt.init(key, self.params, self.psi)
 
 
 @dataclass(frozen=True)
