@@ -35,8 +35,9 @@ the step after. JAX dispatches it asynchronously, so it runs while the caller ap
 action and waits for the next observation, and the time from observation to action no
 longer contains the draws (on the pendulum at K = 1000, T = 15, about half of a step on a
 CPU, ``benchmarks/RESULTS.md``). It pays off only where the loop leaves that much idle
-time between steps (a fixed control rate); back to back, the next step waits for the
-draws. The keys are split as without it, so both give the same actions.
+time between steps (the caller applying the action, a fixed control rate); called back
+to back with nothing in between, the next step waits for the draws. The keys are split
+as without it, so both give the same actions.
 """
 
 from __future__ import annotations
@@ -83,10 +84,10 @@ class RealtimeController:
     """One ahead-of-time compiled control step, called with host arrays.
 
     Build it with :func:`realtime`. ``compiled`` maps ``(carry, observation)`` to
-    ``(action, carry)`` on the device; it is compiled for threefry keys (the default
-    ``jax.random.key``), so :meth:`init` takes one. ``compiled_draw`` (with
-    ``predraw``, else ``None``) maps the carry's key and psi to the draws of the step
-    that key starts.
+    ``(action, carry)`` on the device (the carry's draws spent: ``None``); it is compiled
+    for threefry keys (the default ``jax.random.key``), so :meth:`init` takes one.
+    ``compiled_draw`` (with ``predraw``, else ``None``) maps the carry's key and psi to
+    the draws of the step that key starts.
     """
 
     controller: Controller
@@ -193,23 +194,21 @@ def realtime(
         action, carry = rt.step(carry, observation)  # NumPy (A,) = (1,)
     """
 
-    def one_step(carry: RealtimeCarry, observation: Any):
-        key, step_key = jax.random.split(carry.key)
-        action, plan, info = controller.step(
-            step_key, carry.plan, observation, carry.params, carry.psi
-        )
-        return action, carry._replace(key=key, plan=plan, all_nonfinite=info.all_nonfinite)
+    def draw_next(key: Array, psi: GammaParams) -> Draws:
+        _, step_key = jax.random.split(key)
+        return controller.draw(step_key, psi)
 
     def step_from_draws(carry: RealtimeCarry, observation: Any):
         key, _ = jax.random.split(carry.key)  # the second half drew carry.draws
         action, plan, info = controller.step_with(
             carry.draws, carry.plan, observation, carry.params
         )
-        return action, carry._replace(key=key, plan=plan, all_nonfinite=info.all_nonfinite)
+        spent = carry._replace(key=key, plan=plan, all_nonfinite=info.all_nonfinite, draws=None)
+        return action, spent
 
-    def draw_next(key: Array, psi: GammaParams) -> Draws:
-        _, step_key = jax.random.split(key)
-        return controller.draw(step_key, psi)
+    def one_step(carry: RealtimeCarry, observation: Any):
+        drawn = carry._replace(draws=draw_next(carry.key, carry.psi))
+        return step_from_draws(drawn, observation)
 
     shell = RealtimeController(controller=controller, compiled=None)
     example_carry = shell.init(jax.random.key(0), example_params, example_psi)
