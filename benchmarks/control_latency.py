@@ -167,11 +167,12 @@ def amppi_inputs(setting: Setting):
 class AmppiRealtime(Runner):
     name, distribution = "amppi realtime", "amppi"
     note = "amppi.control.realtime: AOT-compiled, key and plan on the device"
+    predraw = False
 
     def __init__(self, setting: Setting, example: np.ndarray):
         ctrl, self.params, self.psi = amppi_inputs(setting)
         self.seed = setting.seed
-        self.rt = realtime(ctrl, example, self.params, self.psi)
+        self.rt = realtime(ctrl, example, self.params, self.psi, predraw=self.predraw)
         self.carry = self.rt.init(jax.random.key(self.seed), self.params, self.psi)
         self.rt.warmup(self.carry, example, setting.warmup)
 
@@ -186,13 +187,7 @@ class AmppiRealtime(Runner):
 class AmppiPredraw(AmppiRealtime):
     name = "amppi realtime predraw"
     note = "amppi.control.realtime(predraw=True): the next step's draws after the action"
-
-    def __init__(self, setting: Setting, example: np.ndarray):
-        ctrl, self.params, self.psi = amppi_inputs(setting)
-        self.seed = setting.seed
-        self.rt = realtime(ctrl, example, self.params, self.psi, predraw=True)
-        self.carry = self.rt.init(jax.random.key(self.seed), self.params, self.psi)
-        self.rt.warmup(self.carry, example, setting.warmup)
+    predraw = True
 
 
 class AmppiJitStep(Runner):

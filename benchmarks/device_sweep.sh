@@ -6,8 +6,8 @@
 # code of that commit from .snap/CODE (CODE: the 12-digit hash benchmarks/pin_code.sh
 # prints; carry .snap/CODE). The compiled programs persist in .jax_cache_gpu/SYSTEM (JAX's
 # cache, keyed by program and device): it comes back as $OUT/jax_cache.tgz when under
-# 15 MiB compressed; unpack it here and carry .jax_cache_gpu to skip the next call's compiles on a GPU
-# of the same kind (FetchReach's take about 260 s a process).
+# 15 MiB compressed; unpack it here and carry .jax_cache_gpu to skip the next call's
+# compiles on a GPU of the same kind (FetchReach's take about 260 s a process).
 # Expects benchmarks/device_setup.sh to have been sourced.
 set -u
 system=$1 limit=$2
