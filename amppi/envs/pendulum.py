@@ -17,6 +17,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from amppi.envs.base import Env, Task
@@ -35,9 +36,51 @@ MAX_TORQUE = 2.0
 MAX_SPEED = 8.0
 
 
+#: 2 pi in float32, and its split into a high part of 12 significant bits and the rest
+#: (exact: ``_TWO_PI_HI + _TWO_PI_LO == _TWO_PI``), for :func:`remainder_two_pi`.
+_TWO_PI = np.float32(2 * np.pi)
+_TWO_PI_HI = (_TWO_PI.view(np.uint32) & np.uint32(0xFFFFF000)).view(np.float32)
+_TWO_PI_LO = np.float32(_TWO_PI - _TWO_PI_HI)
+
+
+def remainder_two_pi(value: Array) -> Array:
+    """``value % (2 pi)`` (``jnp.remainder``: the result in ``[0, 2 pi)``), bit for bit.
+
+    XLA's CPU backend computes a float remainder with a scalar ``fmodf`` call per element;
+    on the pendulum's rollouts (K = 1000, T = 15) that was 0.18 of their 0.43 ms
+    (``benchmarks/RESULTS.md``, "An exact remainder"). For float32 this takes the
+    quotient ``n = trunc(value / 2 pi)``, corrects it by one where the division rounded
+    across an integer, and subtracts ``n * 2 pi`` in two exact parts: with 2 pi split
+    into 12 + 12 significant bits, both products are exact for ``|n| < 2^12`` and the
+    first difference is exact by Sterbenz's lemma, so the one rounding left gives the
+    exactly representable ``fmod``. Then ``jnp.remainder``'s own sign fix-up. The result
+    is the same bits as ``value % (2 pi)`` for ``|value| < 4096 * 2 pi`` (about 25,700
+    rad; ``tests/envs/test_pendulum.py`` checks it there, at every multiple of 2 pi and
+    its neighbours, and on samples up to 1e6, where it also agreed; a NaN may come out
+    with another sign bit). Other dtypes (x64) use ``jnp.remainder``.
+    """
+    if value.dtype != jnp.float32:
+        return value % (2 * jnp.pi)
+
+    def reduced(quotient: Array) -> Array:
+        return (value - quotient * _TWO_PI_HI) - quotient * _TWO_PI_LO
+
+    quotient = jnp.trunc(value / _TWO_PI)
+    first = reduced(quotient)
+    sign = jnp.sign(value)
+    overshot = jnp.where(first * sign < 0, sign, 0)  # the division rounded up to n
+    undershot = jnp.where(jnp.abs(first) >= _TWO_PI, sign, 0)  # rounded down
+    quotient = quotient + undershot - overshot
+    truncated = jnp.copysign(reduced(quotient), value)  # fmod: the sign of value
+    # below one turn fmod is value itself; kept as is, subnormals too (XLA flushes
+    # them to zero in arithmetic, fmod does not)
+    truncated = jnp.where(jnp.abs(value) < _TWO_PI, value, truncated)
+    return jnp.where((truncated != 0) & (truncated < 0), truncated + _TWO_PI, truncated)
+
+
 def angle_normalize(angle: Array) -> Array:
-    """Wrap an angle to ``[-pi, pi)``."""
-    return ((angle + jnp.pi) % (2 * jnp.pi)) - jnp.pi
+    """Wrap an angle to ``[-pi, pi)``: gymnasium's ``((angle + pi) % (2 pi)) - pi``."""
+    return remainder_two_pi(jnp.asarray(angle) + jnp.pi) - jnp.pi
 
 
 def reset(key: Array, theta: Float[Array, " 1"]) -> Float[Array, " 2"]:

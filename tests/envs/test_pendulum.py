@@ -38,6 +38,42 @@ def test_gym_parity_on_random_states_and_actions():
             )
 
 
+def test_remainder_two_pi_is_jnp_remainder_bit_for_bit():
+    """The fmod-free float32 remainder gives the same bits as ``value % (2 pi)``.
+
+    Uniform samples within the exact range (|value| < 4096 * 2 pi) and near zero, every
+    float32 multiple of 2 pi there with its three neighbours on each side (where the
+    quotient's division rounds across an integer), signed zeros, infinities and NaN,
+    and samples beyond the range up to 1e6.
+    """
+    two_pi = np.float32(2 * np.pi)
+    rng = np.random.default_rng(0)
+    turns = np.arange(-4095, 4096, dtype=np.float64)
+    multiples = (turns * np.float64(two_pi)).astype(np.float32).view(np.int32)
+    values = np.concatenate(
+        [
+            rng.uniform(-4096 * two_pi, 4096 * two_pi, 200_000).astype(np.float32),
+            rng.uniform(-1e-3, 1e-3, 10_000).astype(np.float32),
+            rng.uniform(4096 * two_pi, 1e6, 20_000) * rng.choice([-1, 1], 20_000),
+            *[(multiples + d).view(np.float32) for d in range(-3, 4)],
+            np.array([0.0, -0.0, np.pi, -np.pi, two_pi, -two_pi, np.inf, -np.inf, np.nan]),
+        ]
+    ).astype(np.float32)
+    fast = np.asarray(jax.jit(pendulum.remainder_two_pi)(values))
+    reference = np.asarray(jax.jit(lambda v: v % (2 * jnp.pi))(values))
+    assert fast.dtype == reference.dtype == np.float32
+    nan = np.isnan(reference)
+    np.testing.assert_array_equal(np.isnan(fast), nan)  # NaN's sign bit may differ
+    np.testing.assert_array_equal(fast[~nan].view(np.uint32), reference[~nan].view(np.uint32))
+
+
+def test_angle_normalize_wraps_into_minus_pi_to_pi():
+    angles = jnp.array([0.0, np.pi, -np.pi, 3 * np.pi + 0.5, -7.0, 100.0], jnp.float32)
+    wrapped = np.asarray(pendulum.angle_normalize(angles))
+    assert np.all((wrapped >= -np.pi) & (wrapped < np.pi))
+    np.testing.assert_allclose(np.cos(wrapped), np.cos(np.asarray(angles)), atol=1e-5)
+
+
 @pytest.fixture(scope="module")
 def swing_up():
     """Mean cumulative reward over 5 seeds from hanging down: K=1000, T=15, 200 steps."""
