@@ -25,10 +25,10 @@ script runs every controller on the same pendulum in one process on one machine:
   the timed region) shows that no speed
   is bought with control quality.
 
-amppi appears several times: ``amppi realtime`` is :func:`amppi.control.realtime` (one
-ahead-of-time compiled program, the key and plan kept on the device, one transfer each
-way), ``amppi realtime predraw`` the same with ``predraw=True`` (the next step's random
-numbers drawn after the action is out),
+amppi appears several times: ``amppi realtime`` is :func:`amppi.control.realtime` with
+``predraw=False`` (one ahead-of-time compiled program, the key and plan kept on the
+device, one transfer each way), ``amppi realtime predraw`` the same with its default
+``predraw`` (the next step's random numbers drawn after the action is out),
 ``amppi jit(step)`` is ``jax.jit(ctrl.step)`` with a ``fold_in`` key made per step (the
 issue's measurement), and ``amppi in-scan`` is the same step inside one ``lax.scan``
 over the episode, the true system stepped in the scan (not host-synced: the rate a
@@ -166,7 +166,7 @@ def amppi_inputs(setting: Setting):
 
 class AmppiRealtime(Runner):
     name, distribution = "amppi realtime", "amppi"
-    note = "amppi.control.realtime: AOT-compiled, key and plan on the device"
+    note = "amppi.control.realtime(predraw=False): AOT-compiled, key and plan on the device"
     predraw = False
 
     def __init__(self, setting: Setting, example: np.ndarray):
@@ -186,7 +186,7 @@ class AmppiRealtime(Runner):
 
 class AmppiPredraw(AmppiRealtime):
     name = "amppi realtime predraw"
-    note = "amppi.control.realtime(predraw=True): the next step's draws after the action"
+    note = "amppi.control.realtime (predraw, the default): the next step's draws after the action"
     predraw = True
 
 

@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(result.summary())
     tuned = result.controller(args.method)
     # one compiled step for both controllers: phi and psi live in its carry
-    rt, carry = tuned.realtime(jax.random.key(0), np.zeros(2, np.float32), predraw=True)
+    rt, carry = tuned.realtime(jax.random.key(0), np.zeros(2, np.float32))
     rt.warmup(carry, np.zeros(2, np.float32))
     # the untuned controller: the centre of every search range
     untuned = rt.retune(carry, *result.task.decode(jnp.full((result.task.space.ndim,), 0.5)))

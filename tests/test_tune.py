@@ -58,7 +58,7 @@ def test_pendulum_best_in_ranges_controller_steps_and_new_ranges_do_not_recompil
     action, cstate, info = tuned.step(jax.random.key(1), cstate, jnp.array([3.0, 0.0]))
     assert action.shape == (1,) and bool(jnp.all(jnp.abs(action) <= pendulum.MAX_TORQUE))
     assert cstate.nominal.shape == (3, 1) and info.weights.shape == (4,)
-    rt, carry = tuned.realtime(jax.random.key(1), np.array([3.0, 0.0], np.float32), predraw=True)
+    rt, carry = tuned.realtime(jax.random.key(1), np.array([3.0, 0.0], np.float32))
     host_action, carry = rt.step(carry, np.array([3.0, 0.0], np.float32))
     assert isinstance(host_action, np.ndarray) and host_action.shape == (1,)
     assert float(carry.params.temperature) == float(tuned.params.temperature)

@@ -26,7 +26,7 @@ result, so the plan and key the real loop starts from are untouched::
 phi and psi live in the carry as traced values: :meth:`RealtimeController.retune`
 changes them without recompiling.
 
-**Drawing ahead** (``realtime(..., predraw=True)``). A step's random numbers, the
+**Drawing ahead** (``predraw``, the default). A step's random numbers, the
 ``(K, T, A)`` normals and the ``(K, P)`` theta draws (:class:`~amppi.control.Draws`),
 depend on the key and psi only, not on the observation. With ``predraw`` the carry
 holds the next step's draws: :meth:`RealtimeController.step` runs the step from them,
@@ -34,10 +34,12 @@ fetches the action, and only then dispatches a second compiled program that draw
 the step after. JAX dispatches it asynchronously, so it runs while the caller applies the
 action and waits for the next observation, and the time from observation to action no
 longer contains the draws (on the pendulum at K = 1000, T = 15, about half of a step on a
-CPU, ``benchmarks/RESULTS.md``). It pays off only where the loop leaves that much idle
-time between steps (the caller applying the action, a fixed control rate); called back
-to back with nothing in between, the next step waits for the draws. The keys are split
-as without it, so both give the same actions.
+CPU, ``benchmarks/RESULTS.md``). It pays off where the loop leaves that much time between
+steps (the caller applying the action or stepping a simulator, a fixed control rate);
+called back to back with nothing at all in between, the next step waits for the draws
+and is about as fast as without it, never slower in our measurements. The keys are split
+as without it, so both give the same actions; ``predraw=False`` compiles the one
+program that draws inside the step.
 """
 
 from __future__ import annotations
@@ -158,7 +160,7 @@ def realtime(
     example_params: MPPIParams,
     example_psi: GammaParams,
     *,
-    predraw: bool = False,
+    predraw: bool = True,
 ) -> RealtimeController:
     """Compile ``controller.step`` for host-synced real-time use (ahead of time).
 
@@ -170,8 +172,9 @@ def realtime(
         example_params, example_psi: phi and psi of the shapes the real loop will use
             (e.g. scalar temperature and noise std, ``(P,)`` psi).
         predraw: draw each step's random numbers after the previous step's action is
-            out, off the path from observation to action (module docstring); the
-            actions are the same.
+            out, off the path from observation to action (module docstring; the
+            default); the actions are the same. ``False``: one program that draws
+            inside the step.
 
     Returns:
         A :class:`RealtimeController` whose programs are already compiled.

@@ -74,13 +74,14 @@ class TunedController(NamedTuple):
         return self.controller.step(key, cstate, state, self.params, self.psi)
 
     def realtime(
-        self, key: Array, example_observation: Any, *, predraw: bool = False
+        self, key: Array, example_observation: Any, *, predraw: bool = True
     ) -> tuple[RealtimeController, RealtimeCarry]:
         """The tuned step compiled for host-synced use, and its first carry.
 
         :func:`amppi.control.realtime` for this controller at the tuned phi and psi:
         NumPy observation in, NumPy ``(A,)`` action out, one transfer each way;
-        ``predraw`` draws each step's random numbers before its observation arrives.
+        each step's random numbers are drawn before its observation arrives unless
+        ``predraw=False``.
 
         Args:
             key: the PRNG key of the episode (its plan and every step's draws).

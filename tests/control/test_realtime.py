@@ -64,10 +64,11 @@ def test_all_nonfinite_is_carried_on_the_device():
 
 
 def test_predraw_gives_the_same_actions_and_redraws_theta_on_retune(rt):
-    ahead = realtime(_controller(), np.zeros(1, np.float32), PARAMS, PSI, predraw=True)
+    ahead = rt  # predraw is the default
+    rt = realtime(_controller(), np.zeros(1, np.float32), PARAMS, PSI, predraw=False)
     plain = rt.init(jax.random.key(5), PARAMS, PSI)
     drawn = ahead.init(jax.random.key(5), PARAMS, PSI)
-    assert plain.draws is None
+    assert plain.draws is None and rt.compiled_draw is None
     _, step_key = jax.random.split(drawn.key)
     expected = jax.jit(ahead.controller.draw)(step_key, PSI)
     np.testing.assert_array_equal(drawn.draws.normals, expected.normals)
