@@ -65,10 +65,10 @@ def test_all_nonfinite_is_carried_on_the_device():
 
 def test_predraw_gives_the_same_actions_and_redraws_theta_on_retune(rt):
     ahead = rt  # predraw is the default
-    rt = realtime(_controller(), np.zeros(1, np.float32), PARAMS, PSI, predraw=False)
-    plain = rt.init(jax.random.key(5), PARAMS, PSI)
+    inside = realtime(_controller(), np.zeros(1, np.float32), PARAMS, PSI, predraw=False)
+    plain = inside.init(jax.random.key(5), PARAMS, PSI)
     drawn = ahead.init(jax.random.key(5), PARAMS, PSI)
-    assert plain.draws is None and rt.compiled_draw is None
+    assert plain.draws is None and inside.compiled_draw is None
     _, step_key = jax.random.split(drawn.key)
     expected = jax.jit(ahead.controller.draw)(step_key, PSI)
     np.testing.assert_array_equal(drawn.draws.normals, expected.normals)
@@ -77,9 +77,9 @@ def test_predraw_gives_the_same_actions_and_redraws_theta_on_retune(rt):
     for t in range(4):
         if t == 2:  # a new psi: the already drawn thetas must follow it
             psi = GammaParams(jnp.array([3.0]), jnp.array([0.2]))
-            plain, drawn = rt.retune(plain, PARAMS, psi), ahead.retune(drawn, PARAMS, psi)
+            plain, drawn = inside.retune(plain, PARAMS, psi), ahead.retune(drawn, PARAMS, psi)
             assert float(jnp.mean(drawn.draws.thetas)) > 2.0
-        a_plain, plain = rt.step(plain, observation)
+        a_plain, plain = inside.step(plain, observation)
         a_drawn, drawn = ahead.step(drawn, observation)
         np.testing.assert_allclose(a_drawn, a_plain, rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(drawn.plan.nominal, plain.plan.nominal, rtol=1e-6, atol=1e-7)
