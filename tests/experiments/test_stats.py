@@ -1,4 +1,4 @@
-"""Figure 3's statistics: curves, bootstrap intervals, rank tests, claims (experiments/stats.py)."""
+"""Figure 3's statistics: curves, bootstrap intervals, rank tests, claims (experiments/stats/)."""
 
 from __future__ import annotations
 

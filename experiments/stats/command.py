@@ -1,0 +1,48 @@
+"""``python -m experiments.stats``: the statistics of sweep folders as one markdown file.
+
+python -m experiments.stats results/pendulum results/panda_reach --out results/stats.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+from pathlib import Path
+
+from experiments.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
+from experiments.stats.markdown import report
+from experiments.stats.significance import DEFAULT_ALPHA
+
+__all__ = ["main"]
+
+DESCRIPTION = (
+    "Figure 3's end point and area under the curve, with intervals, rank tests and "
+    "the paper's claims."
+)
+
+
+def main(argv: list[str] | None = None) -> None:
+    from experiments import results
+
+    parser = argparse.ArgumentParser(prog="python -m experiments.stats", description=DESCRIPTION)
+    parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders with results.csv")
+    parser.add_argument("--out", type=Path, required=True, help="the markdown file to write")
+    parser.add_argument("--resamples", type=int, default=DEFAULT_RESAMPLES)
+    parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed")
+    parser.add_argument("--level", type=float, default=DEFAULT_LEVEL, help="interval coverage")
+    parser.add_argument("--alpha", type=float, default=DEFAULT_ALPHA, help="rank test level")
+    args = parser.parse_args(argv)
+    rows, sources = [], []
+    try:
+        for folder in args.sweeps:
+            path = folder / "results.csv"
+            part = results.read_results(path)
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+            sources.append(f"`{path}` ({len(part)} rows, sha256 {digest})")
+            rows.extend(part)
+        text = report(rows, sources, args.resamples, args.seed, args.level, args.alpha)
+    except (results.ResultsError, ValueError) as error:
+        sys.exit(f"error: {error}")
+    results.write_atomic(args.out, text)
+    print(f"{len(rows)} rows; statistics in {args.out}", file=sys.stderr)

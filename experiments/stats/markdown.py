@@ -1,0 +1,171 @@
+"""Markdown of the statistics: the rank table, the claims table and the whole report."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from experiments.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
+from experiments.stats.claims import (
+    PAPER_LARGEST_GAP_SYSTEM,
+    Claim,
+    largest_gap,
+    paper_claims,
+)
+from experiments.stats.curves import seed_curves
+from experiments.stats.ranking import CellStats, Summary, rank_against_best
+from experiments.stats.significance import DEFAULT_ALPHA, min_attainable_p
+
+__all__ = ["claims_table", "markdown_table", "report"]
+
+
+def _fmt(x: float) -> str:
+    """Four significant digits, never in scientific notation (``-7152``, ``-3.443``)."""
+    if not math.isfinite(x):
+        return "nan"
+    digits = 0 if x == 0 else max(0, 3 - math.floor(math.log10(abs(x))))
+    return f"{x:.{digits}f}"
+
+
+def _fmt_p(p: float) -> str:
+    return "—" if math.isnan(p) else f"{p:.2g}"
+
+
+def _with_interval(s: Summary) -> str:
+    return f"{_fmt(s.mean)} [{_fmt(s.low)}, {_fmt(s.high)}]"
+
+
+def markdown_table(ranked: dict[str, list[CellStats]], level: float = DEFAULT_LEVEL) -> str:
+    """The rank table: one row per (system, method), by system, best end point first.
+
+    Columns: system, method (the best in bold), seeds (and failed ones), end point
+    mean [interval], AUC mean [interval], p vs best (end), p vs best (AUC), P(beats best).
+    """
+    pct = f"{100 * level:g} %"
+    header = [
+        "system",
+        "method",
+        "seeds",
+        f"end point mean [{pct} CI]",
+        f"AUC mean [{pct} CI]",
+        "p vs best (end)",
+        "p vs best (AUC)",
+        "P(beats best)",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for system, rows in ranked.items():
+        for s in rows:
+            seeds = f"{s.seeds}" + (f" ({s.end.failed} failed)" if s.end.failed else "")
+            beats = "—" if s.best or math.isnan(s.p_beats_best) else f"{s.p_beats_best:.2f}"
+            lines.append(
+                "| "
+                + " | ".join(
+                    [
+                        system,
+                        f"**{s.method}** (best)" if s.best else s.method,
+                        seeds,
+                        _with_interval(s.end),
+                        _with_interval(s.auc),
+                        _fmt_p(s.p_end),
+                        _fmt_p(s.p_auc),
+                        beats,
+                    ]
+                )
+                + " |"
+            )
+    return "\n".join(lines)
+
+
+def claims_table(
+    claims: Sequence[Claim], level: float = DEFAULT_LEVEL, alpha: float = DEFAULT_ALPHA
+) -> str:
+    """A markdown table of claims: difference and relative difference with intervals.
+
+    A claim not shown where the seed counts cannot reach ``p < alpha`` says so.
+    """
+    pct = f"{100 * level:g} %"
+    header = [
+        "system",
+        "claim",
+        "metric",
+        "seeds",
+        f"difference [{pct} CI]",
+        f"relative [{pct} CI]",
+        "rank test p",
+        "verdict",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for c in claims:
+        verdict = c.verdict
+        if verdict == "not shown" and min_attainable_p(c.n_ahead, c.n_behind) >= alpha:
+            verdict += f" (p < {alpha:g} is out of reach of {c.n_ahead} vs {c.n_behind} seeds)"
+        lines.append(
+            f"| {c.system} | {c.ahead} ahead of {c.behind} | {c.metric} | "
+            f"{c.n_ahead} vs {c.n_behind} | "
+            f"{_fmt(c.difference)} [{_fmt(c.low)}, {_fmt(c.high)}] | "
+            f"{c.relative:+.1%} [{c.rel_low:+.1%}, {c.rel_high:+.1%}] | "
+            f"{_fmt_p(c.p)} | {verdict} |"
+        )
+    return "\n".join(lines)
+
+
+def report(
+    rows: Sequence[dict],
+    sources: Sequence[str] = (),
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+    level: float = DEFAULT_LEVEL,
+    alpha: float = DEFAULT_ALPHA,
+) -> str:
+    """The whole markdown report: the rank table, the claims and what they rest on."""
+    cells = seed_curves(rows)
+    stats = rank_against_best(cells, resamples=resamples, seed=seed, level=level)
+    claims = paper_claims(stats, alpha=alpha, level=level)
+    batches = sorted({c.batch for c in cells.values()} - {1})
+    gaps = largest_gap(claims)
+    seed_counts = sorted({s.end.n for rows_ in stats.values() for s in rows_})
+    floors = ", ".join(f"{n} vs {n} seeds: {min_attainable_p(n, n):.2g}" for n in seed_counts)
+    lines = [
+        "# Figure 3's end point and area under the curve, with intervals and rank tests",
+        "",
+        *(f"- source: {s}" for s in sources),
+        f"- {len(rows)} rows; percentile bootstrap over seeds, {resamples} resamples, "
+        f"seed {seed}; {100 * level:g} % intervals; higher reward is better.",
+        "- End point: the averaged cumulative reward `(1/n) sum_i g_i` at the last "
+        "iteration; AUC: its mean over iterations (section 5.4). Failed g are left out "
+        "of the running mean.",
+        *(
+            [
+                f"- Several candidates per iteration (q = {', '.join(map(str, batches))}): "
+                "the running mean at an iteration is over every evaluation up to and "
+                "including it."
+            ]
+            if batches
+            else []
+        ),
+        "- p vs best: one-sided Mann-Whitney U p that the best method's seeds are ahead. "
+        f"The smallest p a comparison can reach: {floors}; "
+        "3 seeds against 3 cannot reach p < 0.05.",
+        "",
+        markdown_table(stats, level),
+        "",
+        "## The paper's section 5.4 claims",
+        "",
+        f"A claim holds when the difference's interval lies above 0 and p < {alpha:g}; "
+        "reversed when it lies below 0 and the opposite test has p < "
+        f"{alpha:g}; otherwise it is not shown by these seeds.",
+        "",
+        claims_table(claims, level, alpha) if claims else "(no system holds both sides of a claim)",
+        "",
+        f"## The largest gap on {PAPER_LARGEST_GAP_SYSTEM}",
+        "",
+        "BORE's relative difference over GP-BO on the Panda against every other system's "
+        "(holds: BORE's lead on the Panda holds and its interval lies above all others').",
+        "",
+    ]
+    if gaps:
+        lines += ["| claim | metric | verdict |", "|---|---|---|"]
+        lines += [f"| {a} ahead of {b} | {m} | {v} |" for a, b, m, v in gaps]
+    else:
+        lines.append(f"(needs {PAPER_LARGEST_GAP_SYSTEM} and another system with both sides)")
+    return "\n".join(lines) + "\n"

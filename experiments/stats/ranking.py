@@ -1,0 +1,143 @@
+"""Per system, every method's end point and area under the curve, ranked against the best.
+
+Rewards are maximised: higher is better unless ``higher_is_better=False`` (regrets).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from experiments.stats.bootstrap import (
+    DEFAULT_LEVEL,
+    DEFAULT_RESAMPLES,
+    bootstrap_means,
+    cell_rng,
+    percentile_interval,
+)
+from experiments.stats.curves import Cell, areas, end_points
+from experiments.stats.significance import probability_ahead, rank_test_p
+
+__all__ = ["CellStats", "Summary", "rank_against_best"]
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Mean, sample std (ddof 1) and bootstrap interval of one metric over seeds.
+
+    Attributes:
+        values: ``(n,)`` the finite per-seed values the summary is of.
+        failed: seeds whose value is not finite (every ``g`` failed); left out.
+        draws: ``(R,)`` the bootstrap means (for comparisons).
+    """
+
+    values: np.ndarray
+    failed: int
+    mean: float
+    std: float
+    low: float
+    high: float
+    draws: np.ndarray = field(repr=False)
+
+    @property
+    def n(self) -> int:
+        return int(self.values.size)
+
+
+def _summarise(
+    rng: np.random.Generator, values: np.ndarray, resamples: int, level: float
+) -> Summary:
+    finite = values[np.isfinite(values)]
+    draws = bootstrap_means(rng, finite, resamples)
+    low, high = percentile_interval(draws, level)
+    n = finite.size
+    return Summary(
+        values=finite,
+        failed=int(values.size - n),
+        mean=float(finite.mean()) if n else float("nan"),
+        std=float(finite.std(ddof=1)) if n > 1 else float("nan"),
+        low=float(low),
+        high=float(high),
+        draws=draws,
+    )
+
+
+@dataclass(frozen=True)
+class CellStats:
+    """A cell's end point and area under the curve, and how it compares to the best.
+
+    ``p_end`` / ``p_auc``: one-sided rank-test p that the best method's seeds are ahead
+    of this method's (NaN for the best itself); ``p_beats_best``: the bootstrap
+    probability that this method's mean end point beats the best's.
+    """
+
+    system: str
+    method: str
+    seeds: int
+    end: Summary
+    auc: Summary
+    best: bool = False
+    p_end: float = float("nan")
+    p_auc: float = float("nan")
+    p_beats_best: float = float("nan")
+
+
+def _cell_stats(cell: Cell, resamples: int, seed: int, level: float) -> CellStats:
+    curves = cell.curves
+    return CellStats(
+        system=cell.system,
+        method=cell.method,
+        seeds=int(cell.seeds.size),
+        end=_summarise(
+            cell_rng(seed, cell.system, cell.method, "end"), end_points(curves), resamples, level
+        ),
+        auc=_summarise(
+            cell_rng(seed, cell.system, cell.method, "auc"), areas(curves), resamples, level
+        ),
+    )
+
+
+def _sort_key(higher_is_better: bool):
+    sign = -1.0 if higher_is_better else 1.0
+    return lambda s: (math.isnan(s.end.mean), sign * s.end.mean, s.method)
+
+
+def rank_against_best(
+    cells: dict[tuple[str, str], Cell],
+    higher_is_better: bool = True,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+    level: float = DEFAULT_LEVEL,
+) -> dict[str, list[CellStats]]:
+    """Per system, every method's statistics, best end point first, against the best.
+
+    The best method is the one with the best mean end point (highest for rewards).
+    Each other method gets the one-sided rank-test p that the best is ahead of it, on
+    end points and on areas, and the bootstrap probability that its mean end point
+    beats the best's (resamples independent per method).
+
+    Returns:
+        ``system -> [CellStats]``, sorted by mean end point, the best marked.
+    """
+    by_system: dict[str, list[CellStats]] = defaultdict(list)
+    for cell in cells.values():
+        by_system[cell.system].append(_cell_stats(cell, resamples, seed, level))
+    out = {}
+    for system in sorted(by_system):
+        ranked = sorted(by_system[system], key=_sort_key(higher_is_better))
+        best = ranked[0]
+        rows = [replace(best, best=True)]
+        for s in ranked[1:]:
+            rows.append(
+                replace(
+                    s,
+                    p_end=rank_test_p(best.end.values, s.end.values, higher_is_better),
+                    p_auc=rank_test_p(best.auc.values, s.auc.values, higher_is_better),
+                    p_beats_best=probability_ahead(s.end.draws, best.end.draws, higher_is_better),
+                )
+            )
+        out[system] = rows
+    return out
