@@ -3,7 +3,7 @@
 Run from the repository root::
 
     .venv/bin/python -m benchmarks.batch_asks --seeds 5 --iterations 16 --batches 1,4 \\
-        --out benchmarks/results/batch_asks.md
+        --out benchmarks/results/batch_asks/batch_asks.md
 
 Every method runs ``--iterations`` rounds of ``q`` asks (``amppi.optim.batch.ask_batch``:
 independent draws for random search, TPE and CMA-ES, the constant liar for BORE and

@@ -4,7 +4,7 @@ Run from the repository root on the ``.json`` files that :mod:`benchmarks.optimi
 writes (rows of several files are merged)::
 
     .venv/bin/python -m benchmarks.compare_regrets \\
-        benchmarks/results/optimisers_hetero_branin_40.json --reference gp-hetero
+        benchmarks/results/optimisers/optimisers_hetero_branin_40.json --reference gp-hetero
 
 For one problem at a time, it prints each method's mean regret with its standard error
 and median, sorted by the mean, and the share of bootstrap resamples (seeds drawn with

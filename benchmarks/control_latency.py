@@ -57,9 +57,9 @@ peers installed; the GPU image has no torch, so carry a CUDA torch wheel, and
 pytorch_mppi then runs on ``cuda``)::
 
     python -m benchmarks.control_latency --num-samples 1000 --horizon 15 \\
-        --out benchmarks/results/control_latency_cpu
+        --out benchmarks/results/control_latency/control_latency_cpu
     python -m benchmarks.control_latency --num-samples 1000 --horizon 15 --torch-device cuda \\
-        --out benchmarks/results/control_latency_gpu
+        --out benchmarks/results/control_latency/control_latency_gpu
 
 ``--period-ms P`` starts each step P ms after the last (a fixed control rate: the idle
 time in which ``predraw`` draws); by default the steps run back to back.
@@ -660,7 +660,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--torch-threads", type=int, default=0, help="torch CPU threads (0: torch's default)"
     )
     parser.add_argument("--quick", action="store_true", help="tiny sizes (CPU smoke test)")
-    parser.add_argument("--out", default="benchmarks/results/control_latency")
+    parser.add_argument("--out", default="benchmarks/results/control_latency/control_latency")
     args = parser.parse_args(argv)
     if args.quick:
         args.num_samples, args.horizon, args.steps, args.episode_length = 16, 4, 6, 3

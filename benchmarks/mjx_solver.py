@@ -26,7 +26,7 @@ solver, and compiling the Fetch program takes about 100 s, so measure at
 ``--episode-length 50`` to keep one call of both systems under 8 minutes:
 
     python -m benchmarks.mjx_solver --seeds 3 --episode-length 50 \\
-        --out benchmarks/results/mjx_solver_h200
+        --out benchmarks/results/mjx_solver/mjx_solver_h200
 
 ``--quick`` shrinks everything (K = 2, T = 2, 2 steps, 1 episode, 1 method, 1 seed) for
 the CPU smoke test. Writes ``OUT.md`` (the table) and ``OUT.json`` (every number).
@@ -280,7 +280,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--repeats", type=int, default=1, help="timed calls (median)")
     parser.add_argument("--mppi-step", action="store_true", help="also time one MPPI step")
     parser.add_argument("--quick", action="store_true", help="tiny sizes (CPU smoke test)")
-    parser.add_argument("--out", default="benchmarks/results/mjx_solver")
+    parser.add_argument("--out", default="benchmarks/results/mjx_solver/mjx_solver")
     args = parser.parse_args(argv)
     for name in ("methods", "num_episodes", "episode_length", "iterations", "repeats"):
         if getattr(args, name) < 1:

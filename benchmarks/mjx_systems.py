@@ -20,7 +20,7 @@ script runs on (run with ``JAX_PLATFORMS=cpu`` for CPU compile times). The Panda
 control rate is ``ctrl.step`` calls per second at K = 500, T = 30 (target >= 125 Hz).
 
     python -m benchmarks.mjx_systems --systems half_cheetah,fetch_reach,panda_reach \\
-        --batches 1,16,256,4096,65536 --out benchmarks/results/mjx_systems.md
+        --batches 1,16,256,4096,65536 --out benchmarks/results/mjx_systems/mjx_systems.md
 """
 
 from __future__ import annotations
@@ -256,7 +256,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--systems", default="half_cheetah,fetch_reach,panda_reach")
     parser.add_argument("--batches", default="1,16,256,4096,65536")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", default="benchmarks/results/mjx_systems.md")
+    parser.add_argument("--out", default="benchmarks/results/mjx_systems/mjx_systems.md")
     args = parser.parse_args(argv)
     device = machine(f"mujoco {mujoco.__version__}")
     print(device, flush=True)

@@ -2,7 +2,8 @@
 
 Run from the repository root::
 
-    .venv/bin/python -m benchmarks.optimisers --seeds 10 --out benchmarks/results/optimisers.md
+    .venv/bin/python -m benchmarks.optimisers --seeds 10 \\
+        --out benchmarks/results/optimisers/optimisers.md
 
 For every registry optimiser (missing modules are skipped) and, when installed, the
 peers (``pip install -e ".[bench]"``: Optuna 5 and pycma 4): ``optuna-tpe``, Optuna's
@@ -268,7 +269,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--max-ask-s", type=float, default=60.0, help="stop growing n once an ask is slower"
     )
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/optimisers.md"))
+    parser.add_argument(
+        "--out", type=Path, default=Path("benchmarks/results/optimisers/optimisers.md")
+    )
     return parser.parse_args(argv)
 
 

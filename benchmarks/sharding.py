@@ -68,7 +68,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         help="split the CPU into N XLA devices (smoke checks only)",
     )
-    parser.add_argument("--out", default="benchmarks/results/sharding.md", help="markdown file")
+    parser.add_argument(
+        "--out", default="benchmarks/results/sharding/sharding.md", help="markdown file"
+    )
     return parser.parse_args(argv)
 
 

@@ -38,7 +38,7 @@ Two options of the BORE authors' reference implementation, off in the paper's me
 an argmax within ``min_distance`` of a told point (a near-duplicate) is replaced by a
 uniform random point, and with probability ``random_rate`` so is any ask
 (epsilon-greedy). Measured regrets of every variant and option: ``benchmarks/RESULTS.md``
-(optimisers) and ``benchmarks/results/bore_mlp_hartmann6_search.md``.
+(optimisers) and ``benchmarks/results/optimisers/bore_mlp_hartmann6_search.md``.
 """
 
 from __future__ import annotations
@@ -383,7 +383,7 @@ def make_bore_mlp_local(
 
     Where the defaults were chosen: on the synthetic benchmarks (noisy Hartmann6, 20
     seeds for each hypothesis and 20 fresh seeds to confirm; Branin and the
-    heteroscedastic Branin checked), ``benchmarks/results/bore_mlp_hartmann6_search.md``;
+    heteroscedastic Branin checked), ``benchmarks/results/optimisers/bore_mlp_hartmann6_search.md``;
     regrets in ``benchmarks/RESULTS.md``. Until this variant got its name these were
     ``bore-mlp``'s defaults: it gives that optimiser's points bit for bit.
 

@@ -360,7 +360,7 @@ def make_gp_homo(
     Defaults: the paper's model (squared exponential, maximum marginal likelihood, UCB
     with ``delta = 3``) and the search budgets this baseline had before issue 16, checked
     on the synthetic benchmarks (``benchmarks/optimisers.py``); the alternatives are
-    measured one at a time on those benchmarks in ``benchmarks/results/gp_search.md``,
+    measured one at a time on those benchmarks in ``benchmarks/results/optimisers/gp_search.md``,
     and a default moves only on what that file shows, never on the sweep's Figure 3.
 
     Args:
@@ -592,7 +592,7 @@ MAP_OPTIONS = {
     "prior_mean": "quadratic",
 }
 """The options the ``-map`` variants change (see :func:`map_variant`). ``prior_mean`` is
-among them since the confirmatory runs of ``benchmarks/results/gp_search.md`` (sixth
+among them since the confirmatory runs of ``benchmarks/results/optimisers/gp_search.md`` (sixth
 session, 20 fresh paired seeds 10-29, 50 evaluations, a rule written before each run):
 ``gp-homo-map`` Hartmann6 regret 0.611 -> 0.144 (17 of 20 seeds better, Wilcoxon p 2e-5),
 Branin 0.185 -> 0.110 (10 of 20, p 0.70: not worse); ``gp-hetero-map`` Hartmann6 0.867 ->
@@ -617,7 +617,7 @@ _MAP_DOC = """with MAP hyper-parameters, Optuna's acquisition search and a quadr
 
     Where the defaults were chosen: on the synthetic benchmarks only (10 seeds, 50
     evaluations, then fresh seeds for a confirmatory run; :data:`MAP_OPTIONS`,
-    ``benchmarks/results/gp_search.md``), never on the sweep's Figure 3.
+    ``benchmarks/results/optimisers/gp_search.md``), never on the sweep's Figure 3.
     """
 
 
