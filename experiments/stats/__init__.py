@@ -33,6 +33,7 @@ from experiments.stats.claims import (
     PAPER_GP,
     PAPER_LARGEST_GAP_SYSTEM,
     Claim,
+    adjust_family,
     claim,
     largest_gap,
     paper_claims,
@@ -47,10 +48,12 @@ from experiments.stats.curves import (
     seed_curves,
 )
 from experiments.stats.markdown import claims_table, markdown_table, report
-from experiments.stats.ranking import CellStats, Summary, rank_against_best
+from experiments.stats.ranking import CellStats, Summary, compare, rank_against_best
 from experiments.stats.significance import (
     DEFAULT_ALPHA,
+    holm_adjust,
     min_attainable_p,
+    paired_test_p,
     probability_ahead,
     rank_test_p,
 )
@@ -68,6 +71,7 @@ __all__ = [
     "CellStats",
     "Claim",
     "Summary",
+    "adjust_family",
     "areas",
     "averaged_cumulative_reward",
     "bootstrap_interval",
@@ -75,12 +79,15 @@ __all__ = [
     "cell_rng",
     "claim",
     "claims_table",
+    "compare",
     "end_points",
+    "holm_adjust",
     "largest_gap",
     "main",
     "markdown_table",
     "mean_curve_interval",
     "min_attainable_p",
+    "paired_test_p",
     "paper_claims",
     "percentile_interval",
     "probability_ahead",

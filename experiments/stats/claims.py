@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from experiments.stats.bootstrap import DEFAULT_LEVEL, percentile_interval
-from experiments.stats.ranking import CellStats
-from experiments.stats.significance import DEFAULT_ALPHA, rank_test_p
+from experiments.stats.ranking import CellStats, compare
+from experiments.stats.significance import DEFAULT_ALPHA, holm_adjust
 
 __all__ = [
     "PAPER_BEHIND",
@@ -17,6 +17,7 @@ __all__ = [
     "PAPER_GP",
     "PAPER_LARGEST_GAP_SYSTEM",
     "Claim",
+    "adjust_family",
     "claim",
     "largest_gap",
     "paper_claims",
@@ -37,10 +38,15 @@ class Claim:
             so positive always means ``ahead`` is ahead) with its bootstrap interval.
         relative, rel_low, rel_high: the difference over ``|mean(behind)|``, to set
             systems of different reward scales side by side.
+        paired: whether the rank test paired the seeds (Wilcoxon signed-rank) or not
+            (Mann-Whitney U); see :func:`~experiments.stats.ranking.compare`.
         p: one-sided rank-test p that ``ahead`` is ahead; ``p_reversed`` the other way.
-        verdict: ``"holds"`` when the interval lies above 0 and ``p < alpha``,
-            ``"reversed"`` when it lies below 0 and ``p_reversed < alpha``, else
-            ``"not shown"`` (with 3 seeds a side it can never hold: p >= 0.05).
+        p_adjusted, p_reversed_adjusted: the same after Holm's correction over the
+            claim's family (:func:`adjust_family`); equal to the raw p for a claim
+            tested alone.
+        verdict: ``"holds"`` when the interval lies above 0 and ``p_adjusted < alpha``,
+            ``"reversed"`` when it lies below 0 and ``p_reversed_adjusted < alpha``, else
+            ``"not shown"`` (with 3 paired seeds it can never hold: p >= 0.125).
     """
 
     system: str
@@ -55,9 +61,39 @@ class Claim:
     relative: float
     rel_low: float
     rel_high: float
+    paired: bool
     p: float
     p_reversed: float
+    p_adjusted: float
+    p_reversed_adjusted: float
     verdict: str
+
+
+def _verdict(low: float, high: float, p: float, p_reversed: float, alpha: float) -> str:
+    if low > 0 and p < alpha:
+        return "holds"
+    if high < 0 and p_reversed < alpha:
+        return "reversed"
+    return "not shown"
+
+
+def adjust_family(claims: Sequence[Claim], alpha: float = DEFAULT_ALPHA) -> list[Claim]:
+    """Holm-adjust one family's p-values and redo the verdicts on the adjusted values.
+
+    The "ahead" p-values are adjusted as one family and the "reversed" ones as another
+    (each direction is its own set of one-sided hypotheses).
+    """
+    p = holm_adjust(np.array([c.p for c in claims]))
+    p_rev = holm_adjust(np.array([c.p_reversed for c in claims]))
+    return [
+        replace(
+            c,
+            p_adjusted=float(pa),
+            p_reversed_adjusted=float(pr),
+            verdict=_verdict(c.low, c.high, float(pa), float(pr), alpha),
+        )
+        for c, pa, pr in zip(claims, p, p_rev, strict=True)
+    ]
 
 
 def claim(
@@ -95,14 +131,8 @@ def claim(
     low, high = percentile_interval(diff_draws, level)
     rel_low, rel_high = percentile_interval(rel_draws, level)
     difference = sign * (a.mean - b.mean)
-    p = rank_test_p(a.values, b.values, higher_is_better)
-    p_reversed = rank_test_p(b.values, a.values, higher_is_better)
-    if low > 0 and p < alpha:
-        verdict = "holds"
-    elif high < 0 and p_reversed < alpha:
-        verdict = "reversed"
-    else:
-        verdict = "not shown"
+    p, paired = compare(a, b, higher_is_better)
+    p_reversed, _ = compare(b, a, higher_is_better)
     return Claim(
         system=system,
         ahead=ahead,
@@ -116,9 +146,12 @@ def claim(
         relative=difference / abs(b.mean) if b.mean else float("nan"),
         rel_low=float(rel_low),
         rel_high=float(rel_high),
+        paired=paired,
         p=p,
         p_reversed=p_reversed,
-        verdict=verdict,
+        p_adjusted=p,
+        p_reversed_adjusted=p_reversed,
+        verdict=_verdict(float(low), float(high), p, p_reversed, alpha),
     )
 
 
@@ -135,17 +168,21 @@ def paper_claims(
     CMA-ES behind both BORE variants (a reading of Figure 3; the text says only
     that TPE gets stuck): each BORE ahead of ``tpe`` and ``cmaes``. The end point is
     Table 2's comparison, the area under the curve the paper's "converges quite faster".
+
+    Each system's claims are one family (2 x 4 pairs x 2 metrics = 16 with every method
+    present), Holm-corrected (:func:`adjust_family`); the verdicts use the adjusted p.
     """
     out = []
     for system, rows in stats.items():
         present = {s.method for s in rows}
-        for ahead in PAPER_BORE:
-            for behind in (*PAPER_GP, *PAPER_BEHIND):
-                if {ahead, behind} <= present:
-                    out.extend(
-                        claim(stats, system, ahead, behind, m, alpha=alpha, level=level)
-                        for m in metrics
-                    )
+        family = [
+            claim(stats, system, ahead, behind, m, alpha=alpha, level=level)
+            for ahead in PAPER_BORE
+            for behind in (*PAPER_GP, *PAPER_BEHIND)
+            if {ahead, behind} <= present
+            for m in metrics
+        ]
+        out.extend(adjust_family(family, alpha))
     return out
 
 

@@ -81,7 +81,9 @@ def claims_table(
 ) -> str:
     """A markdown table of claims: difference and relative difference with intervals.
 
-    A claim not shown where the seed counts cannot reach ``p < alpha`` says so.
+    Both p-values are shown: the raw one-sided rank test's and the Holm-adjusted one the
+    verdict uses. A claim not shown where the seed counts cannot reach ``p < alpha``
+    says so.
     """
     pct = f"{100 * level:g} %"
     header = [
@@ -91,20 +93,24 @@ def claims_table(
         "seeds",
         f"difference [{pct} CI]",
         f"relative [{pct} CI]",
-        "rank test p",
+        "test",
+        "p",
+        "Holm p",
         "verdict",
     ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for c in claims:
         verdict = c.verdict
-        if verdict == "not shown" and min_attainable_p(c.n_ahead, c.n_behind) >= alpha:
+        floor = min_attainable_p(min(c.n_ahead, c.n_behind), c.n_behind, paired=c.paired)
+        if verdict == "not shown" and floor >= alpha:
             verdict += f" (p < {alpha:g} is out of reach of {c.n_ahead} vs {c.n_behind} seeds)"
         lines.append(
             f"| {c.system} | {c.ahead} ahead of {c.behind} | {c.metric} | "
             f"{c.n_ahead} vs {c.n_behind} | "
             f"{_fmt(c.difference)} [{_fmt(c.low)}, {_fmt(c.high)}] | "
             f"{c.relative:+.1%} [{c.rel_low:+.1%}, {c.rel_high:+.1%}] | "
-            f"{_fmt_p(c.p)} | {verdict} |"
+            f"{'paired' if c.paired else 'unpaired'} | "
+            f"{_fmt_p(c.p)} | {_fmt_p(c.p_adjusted)} | {verdict} |"
         )
     return "\n".join(lines)
 
@@ -124,7 +130,7 @@ def report(
     batches = sorted({c.batch for c in cells.values()} - {1})
     gaps = largest_gap(claims)
     seed_counts = sorted({s.end.n for rows_ in stats.values() for s in rows_})
-    floors = ", ".join(f"{n} vs {n} seeds: {min_attainable_p(n, n):.2g}" for n in seed_counts)
+    floors = ", ".join(f"{n} seeds: {min_attainable_p(n, n, paired=True):.2g}" for n in seed_counts)
     lines = [
         "# Figure 3's end point and area under the curve, with intervals and rank tests",
         "",
@@ -143,17 +149,21 @@ def report(
             if batches
             else []
         ),
-        "- p vs best: one-sided Mann-Whitney U p that the best method's seeds are ahead. "
-        f"The smallest p a comparison can reach: {floors}; "
-        "3 seeds against 3 cannot reach p < 0.05.",
+        "- p vs best: one-sided rank-test p that the best method's seeds are ahead, "
+        "uncorrected (descriptive). Rank tests pair the methods seed by seed (Wilcoxon "
+        "signed-rank), since a sweep evaluates every method's seed s under common random "
+        "numbers; methods with no seed in common fall back to Mann-Whitney U. The smallest "
+        f"paired p a comparison can reach: {floors}.",
         "",
         markdown_table(stats, level),
         "",
         "## The paper's section 5.4 claims",
         "",
-        f"A claim holds when the difference's interval lies above 0 and p < {alpha:g}; "
-        "reversed when it lies below 0 and the opposite test has p < "
-        f"{alpha:g}; otherwise it is not shown by these seeds.",
+        "Each system's claims are one family, corrected by Holm's step-down method "
+        f"(family-wise error rate {alpha:g}). A claim holds when the difference's interval "
+        f"lies above 0 and its Holm-adjusted p < {alpha:g}; reversed when it lies below 0 "
+        f"and the opposite test's adjusted p < {alpha:g}; otherwise it is not shown by "
+        "these seeds.",
         "",
         claims_table(claims, level, alpha) if claims else "(no system holds both sides of a claim)",
         "",

@@ -19,9 +19,9 @@ from experiments.stats.bootstrap import (
     percentile_interval,
 )
 from experiments.stats.curves import Cell, areas, end_points
-from experiments.stats.significance import probability_ahead, rank_test_p
+from experiments.stats.significance import paired_test_p, probability_ahead, rank_test_p
 
-__all__ = ["CellStats", "Summary", "rank_against_best"]
+__all__ = ["CellStats", "Summary", "compare", "rank_against_best"]
 
 
 @dataclass(frozen=True)
@@ -30,11 +30,13 @@ class Summary:
 
     Attributes:
         values: ``(n,)`` the finite per-seed values the summary is of.
+        seeds: ``(n,)`` the seed number of each value (to pair methods seed by seed).
         failed: seeds whose value is not finite (every ``g`` failed); left out.
         draws: ``(R,)`` the bootstrap means (for comparisons).
     """
 
     values: np.ndarray
+    seeds: np.ndarray
     failed: int
     mean: float
     std: float
@@ -47,15 +49,30 @@ class Summary:
         return int(self.values.size)
 
 
+def compare(ahead: Summary, behind: Summary, higher_is_better: bool = True) -> tuple[float, bool]:
+    """One-sided p that ``ahead``'s seeds beat ``behind``'s, and whether it was paired.
+
+    Paired (:func:`~experiments.stats.significance.paired_test_p`) on the seeds both
+    hold when they share at least one seed, as a sweep's methods do (common random
+    numbers); else unpaired (:func:`~experiments.stats.significance.rank_test_p`).
+    """
+    common, ia, ib = np.intersect1d(ahead.seeds, behind.seeds, return_indices=True)
+    if common.size:
+        return paired_test_p(ahead.values[ia], behind.values[ib], higher_is_better), True
+    return rank_test_p(ahead.values, behind.values, higher_is_better), False
+
+
 def _summarise(
-    rng: np.random.Generator, values: np.ndarray, resamples: int, level: float
+    rng: np.random.Generator, values: np.ndarray, seeds: np.ndarray, resamples: int, level: float
 ) -> Summary:
-    finite = values[np.isfinite(values)]
+    keep = np.isfinite(values)
+    finite = values[keep]
     draws = bootstrap_means(rng, finite, resamples)
     low, high = percentile_interval(draws, level)
     n = finite.size
     return Summary(
         values=finite,
+        seeds=np.asarray(seeds)[keep],
         failed=int(values.size - n),
         mean=float(finite.mean()) if n else float("nan"),
         std=float(finite.std(ddof=1)) if n > 1 else float("nan"),
@@ -70,8 +87,9 @@ class CellStats:
     """A cell's end point and area under the curve, and how it compares to the best.
 
     ``p_end`` / ``p_auc``: one-sided rank-test p that the best method's seeds are ahead
-    of this method's (NaN for the best itself); ``p_beats_best``: the bootstrap
-    probability that this method's mean end point beats the best's.
+    of this method's (:func:`compare`: paired seed by seed; NaN for the best itself);
+    ``p_beats_best``: the bootstrap probability that this method's mean end point beats
+    the best's.
     """
 
     system: str
@@ -92,10 +110,18 @@ def _cell_stats(cell: Cell, resamples: int, seed: int, level: float) -> CellStat
         method=cell.method,
         seeds=int(cell.seeds.size),
         end=_summarise(
-            cell_rng(seed, cell.system, cell.method, "end"), end_points(curves), resamples, level
+            cell_rng(seed, cell.system, cell.method, "end"),
+            end_points(curves),
+            cell.seeds,
+            resamples,
+            level,
         ),
         auc=_summarise(
-            cell_rng(seed, cell.system, cell.method, "auc"), areas(curves), resamples, level
+            cell_rng(seed, cell.system, cell.method, "auc"),
+            areas(curves),
+            cell.seeds,
+            resamples,
+            level,
         ),
     )
 
@@ -116,7 +142,8 @@ def rank_against_best(
 
     The best method is the one with the best mean end point (highest for rewards).
     Each other method gets the one-sided rank-test p that the best is ahead of it, on
-    end points and on areas, and the bootstrap probability that its mean end point
+    end points and on areas (:func:`compare`; not corrected for multiplicity: a
+    descriptive column), and the bootstrap probability that its mean end point
     beats the best's (resamples independent per method).
 
     Returns:
@@ -134,8 +161,8 @@ def rank_against_best(
             rows.append(
                 replace(
                     s,
-                    p_end=rank_test_p(best.end.values, s.end.values, higher_is_better),
-                    p_auc=rank_test_p(best.auc.values, s.auc.values, higher_is_better),
+                    p_end=compare(best.end, s.end, higher_is_better)[0],
+                    p_auc=compare(best.auc, s.auc, higher_is_better)[0],
                     p_beats_best=probability_ahead(s.end.draws, best.end.draws, higher_is_better),
                 )
             )

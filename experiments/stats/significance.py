@@ -1,10 +1,20 @@
 """Significance of one method ahead of another: rank tests over seeds and bootstrap odds.
 
-Rank tests are one-sided Mann-Whitney U tests (:func:`scipy.stats.mannwhitneyu`) of the
-seeds' values: they use ranks only, so a single wild seed does not decide them. The
-smallest one-sided p-value they can give is ``1 / C(n + m, n)`` (:func:`min_attainable_p`):
-0.05 for 3 seeds against 3, so **no 3-seed comparison can reach p < 0.05**, however
-far apart the methods are; with 10 seeds against 10 it is 5.4e-6.
+Two one-sided rank tests, both on ranks only, so a single wild seed does not decide them:
+
+- **paired** (:func:`paired_test_p`): Wilcoxon's signed-rank test of the seed-by-seed
+  differences (:func:`scipy.stats.wilcoxon`). A sweep evaluates every method's seed ``s``
+  under common random numbers (the same initial design and the same evaluation keys
+  per iteration), so seed ``s`` of two methods is a matched pair, and the paired test
+  removes the seed's own luck from the comparison. Its smallest p is ``2^-n`` for ``n``
+  pairs (:func:`min_attainable_p` with ``paired=True``): 0.125 for 3, 9.8e-4 for 10.
+- **unpaired** (:func:`rank_test_p`): Mann-Whitney's U test of the two samples
+  (:func:`scipy.stats.mannwhitneyu`), for samples that are not matched. Its smallest p is
+  ``1 / C(n + m, n)``: 0.05 for 3 seeds against 3, 5.4e-6 for 10 against 10.
+
+A family of comparisons (the paper's section 5.4 claims on one system) is corrected by
+Holm's step-down method (:func:`holm_adjust`), which bounds the family-wise error rate at
+``alpha`` under any dependence between the tests.
 """
 
 from __future__ import annotations
@@ -12,15 +22,28 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import mannwhitneyu
+from scipy.stats import mannwhitneyu, wilcoxon
 
-__all__ = ["DEFAULT_ALPHA", "min_attainable_p", "probability_ahead", "rank_test_p"]
+__all__ = [
+    "DEFAULT_ALPHA",
+    "holm_adjust",
+    "min_attainable_p",
+    "paired_test_p",
+    "probability_ahead",
+    "rank_test_p",
+]
 
 DEFAULT_ALPHA = 0.05
 
 
-def min_attainable_p(n: int, m: int) -> float:
-    """The smallest one-sided p of an exact Mann-Whitney U test of ``n`` against ``m``."""
+def min_attainable_p(n: int, m: int, paired: bool = False) -> float:
+    """The smallest one-sided p of an exact rank test of ``n`` values against ``m``.
+
+    Unpaired (Mann-Whitney U): ``1 / C(n + m, n)``. Paired (Wilcoxon signed-rank, ``n``
+    pairs; ``m`` is ignored): ``2^-n``.
+    """
+    if paired:
+        return 0.5**n if n else float("nan")
     return 1.0 / math.comb(n + m, n) if n and m else float("nan")
 
 
@@ -39,6 +62,53 @@ def rank_test_p(ahead: np.ndarray, behind: np.ndarray, higher_is_better: bool = 
         return float("nan")
     alternative = "greater" if higher_is_better else "less"
     return float(mannwhitneyu(a, b, alternative=alternative).pvalue)
+
+
+def paired_test_p(ahead: np.ndarray, behind: np.ndarray, higher_is_better: bool = True) -> float:
+    """One-sided Wilcoxon signed-rank p that ``ahead`` beats ``behind`` pair by pair.
+
+    Args:
+        ahead, behind: ``(n,)`` matched values: entry ``i`` of both is seed ``i``.
+        higher_is_better: rewards (True) or regrets (False).
+
+    Pairs where either value is not finite (a failed seed) are left out, and so are
+    zero differences (scipy's ``zero_method="wilcox"``). The exact null distribution is
+    used for fewer than 50 pairs without ties. NaN when no pair has a non-zero
+    difference.
+    """
+    a = np.asarray(ahead, dtype=float)
+    b = np.asarray(behind, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"paired samples must be two (n,) arrays, got {a.shape} and {b.shape}")
+    keep = np.isfinite(a) & np.isfinite(b)
+    diff = (a - b)[keep] if higher_is_better else (b - a)[keep]
+    if not np.any(diff != 0):
+        return float("nan")
+    return float(wilcoxon(diff, alternative="greater").pvalue)
+
+
+def holm_adjust(p_values: np.ndarray) -> np.ndarray:
+    """Holm's step-down adjusted p-values of one family of tests.
+
+    With the ``m`` finite p sorted ascending, ``p_(i)`` becomes
+    ``max_{j <= i} min(1, (m - j + 1) p_(j))``; rejecting where the adjusted p is below
+    ``alpha`` keeps the family-wise error rate at ``alpha`` (Holm 1979). NaN entries stay
+    NaN and do not count in ``m``.
+
+    Args:
+        p_values: ``(m,)`` raw p-values, in any order.
+
+    Returns:
+        ``(m,)`` adjusted p-values, in the input's order.
+    """
+    p = np.asarray(p_values, dtype=float)
+    out = np.full(p.shape, np.nan)
+    finite = np.flatnonzero(np.isfinite(p))
+    order = finite[np.argsort(p[finite], kind="stable")]
+    m = order.size
+    scaled = (m - np.arange(m)) * p[order]
+    out[order] = np.minimum(1.0, np.maximum.accumulate(scaled))
+    return out
 
 
 def probability_ahead(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -132,7 +133,8 @@ def _separated(seeds: int = 10) -> dict[str, list[stats.CellStats]]:
     cells = {
         ("pendulum", "bore-mlp"): bore,
         ("pendulum", "gp-homo"): rng.normal(-200.0, 5.0, (seeds, n)),
-        ("pendulum", "tpe"): bore - 0.01,  # tied: the same seeds, a hair behind
+        # tied: the same values a hair behind, paired with other seeds' (no seed-wise lead)
+        ("pendulum", "tpe"): bore[::-1] - 0.01,
     }
     return stats.rank_against_best(stats.seed_curves(_rows(cells)), resamples=500)
 
@@ -156,14 +158,15 @@ def test_the_table_is_sorted_by_end_point_with_the_best_marked() -> None:
         assert low <= mean <= high
         means.append(mean)
     assert means == sorted(means, reverse=True)
-    assert float(body[2][5]) < 1e-4 and float(body[2][7]) == 0.0  # gp-homo far behind
+    assert float(body[2][5]) == pytest.approx(2.0**-10, rel=0.01)  # behind on every seed
+    assert float(body[2][7]) == 0.0  # gp-homo far behind
     assert float(body[1][5]) > 0.05 and 0.1 < float(body[1][7]) < 0.9  # tpe tied
 
 
 def test_a_claim_holds_is_reversed_or_is_not_shown() -> None:
     ranked = _separated()
     ahead = stats.claim(ranked, "pendulum", "bore-mlp", "gp-homo")
-    assert ahead.verdict == "holds" and ahead.p < 1e-4
+    assert ahead.verdict == "holds" and ahead.p == pytest.approx(2.0**-10)
     assert ahead.low < ahead.difference < ahead.high and ahead.low > 80
     assert ahead.rel_low > 0.4  # about +100 over |-200|
     assert stats.claim(ranked, "pendulum", "gp-homo", "bore-mlp", "auc").verdict == "reversed"
@@ -173,7 +176,8 @@ def test_a_claim_holds_is_reversed_or_is_not_shown() -> None:
 
     three = _separated(seeds=3)
     tiny = stats.claim(three, "pendulum", "bore-mlp", "gp-homo")
-    assert tiny.low > 0 and tiny.p == pytest.approx(0.05) and tiny.verdict == "not shown"
+    assert tiny.paired  # a sweep's seeds are matched: Wilcoxon's floor 2^-3
+    assert tiny.low > 0 and tiny.p == pytest.approx(0.125) and tiny.verdict == "not shown"
     assert "out of reach of 3 vs 3 seeds" in stats.claims_table([tiny])
 
 
@@ -193,6 +197,57 @@ def test_the_paper_claims_and_the_largest_gap_on_the_panda() -> None:
     assert stats.largest_gap(claims, system="pendulum") == [
         ("bore-mlp", "gp-homo", "end", "reversed: larger on panda_reach")
     ]
+
+
+def test_the_paired_test_sees_a_seed_wise_lead_that_the_unpaired_test_misses() -> None:
+    rng = np.random.default_rng(7)
+    luck = rng.normal(0.0, 50.0, 10)  # each seed's own luck, shared by both methods
+    lead = luck + 5.0 + rng.normal(0.0, 1.0, 10)
+    assert stats.paired_test_p(lead, luck) == pytest.approx(2.0**-10)
+    assert stats.rank_test_p(lead, luck) > 0.2
+    assert stats.paired_test_p(luck, lead) > 0.99
+    assert stats.paired_test_p(luck, lead, higher_is_better=False) == pytest.approx(2.0**-10)
+    assert np.isnan(stats.paired_test_p(luck, luck.copy()))  # no non-zero difference
+    with_failure = lead.copy()
+    with_failure[0] = np.nan  # the pair is left out: 9 pairs
+    assert stats.paired_test_p(with_failure, luck) == pytest.approx(2.0**-9)
+    with pytest.raises(ValueError, match="paired"):
+        stats.paired_test_p(lead, luck[:5])
+
+
+def test_holm_adjusts_a_family_step_down_and_keeps_its_order() -> None:
+    p = np.array([0.01, 0.04, 0.03, 0.005, np.nan])
+    adjusted = stats.holm_adjust(p)
+    np.testing.assert_allclose(adjusted[:4], [0.03, 0.06, 0.06, 0.02])
+    assert np.isnan(adjusted[4])
+    assert stats.holm_adjust(np.array([0.2, 0.9])).tolist() == [0.4, 0.9]  # m p, then monotone
+    assert stats.holm_adjust(np.array([0.6, 0.7])).tolist() == [1.0, 1.0]
+
+
+def test_sixteen_claims_are_one_family_and_the_verdict_uses_the_adjusted_p() -> None:
+    rng = np.random.default_rng(8)
+    methods = ("bore-mlp", "bore-rf", "gp-homo", "gp-hetero", "tpe", "cmaes")
+    cells = {
+        ("pendulum", m): rng.normal(-100.0 - 10.0 * i, 3.0, (10, 5)) for i, m in enumerate(methods)
+    }
+    ranked = stats.rank_against_best(stats.seed_curves(_rows(cells)), resamples=500)
+    claims = stats.paper_claims(ranked)
+    assert len(claims) == 16  # 2 BORE x 4 behind x 2 metrics
+    np.testing.assert_allclose(
+        [c.p_adjusted for c in claims], stats.holm_adjust(np.array([c.p for c in claims]))
+    )
+    assert all(c.paired for c in claims)
+
+    # A lead that holds alone (p 0.02) is not shown among 16 such; a p of 0.001 still is.
+    alone = replace(claims[0], p=0.02, p_adjusted=0.02)
+    assert alone.low > 0 and alone.verdict == "holds"
+    family = stats.adjust_family([alone] * 15 + [replace(alone, p=0.001)])
+    assert [c.verdict for c in family] == ["not shown"] * 15 + ["holds"]
+    assert family[0].p_adjusted == pytest.approx(0.3) and family[0].p == 0.02
+    assert family[-1].p_adjusted == pytest.approx(0.016)
+    table = stats.claims_table(family)
+    assert "| test | p | Holm p | verdict |" in table.splitlines()[0]
+    assert "| paired | 0.02 | 0.3 | not shown |" in table
 
 
 def test_a_cells_interval_does_not_depend_on_the_other_cells() -> None:
@@ -238,10 +293,10 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
     stats.main([str(run), "--out", str(out), "--resamples", "200"])
     text = out.read_text()
     assert "results.csv` (24 rows, sha256 " in text
-    assert "3 vs 3 seeds: 0.05" in text
+    assert "3 seeds: 0.12" in text
     body = _table(text)
     assert [row[1] for row in body] == ["**bore-mlp** (best)", "gp-homo"]
-    assert body[1][5] == "0.05"
+    assert body[1][5] == "0.12"  # paired: ahead on all 3 seeds
     assert "| pendulum | bore-mlp ahead of gp-homo | end | 3 vs 3 |" in text
     assert "## The largest gap on panda_reach" in text
     with pytest.raises(SystemExit, match="error: .*results.csv"):
