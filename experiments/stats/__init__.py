@@ -6,10 +6,13 @@ One module per job:
   into (system, method) cells, with each seed's end point and area under the curve.
 - :mod:`~experiments.stats.bootstrap`: percentile bootstrap intervals over seeds and
   Figure 3's band.
-- :mod:`~experiments.stats.significance`: rank tests and the bootstrap probability that
-  one method is ahead of another.
+- :mod:`~experiments.stats.significance`: paired and unpaired rank tests, Holm's
+  correction, and the bootstrap probability that one method is ahead of another.
 - :mod:`~experiments.stats.ranking`: per system, every method against the best.
-- :mod:`~experiments.stats.claims`: the paper's pairwise claims and their verdicts.
+- :mod:`~experiments.stats.claims`: the paper's pairwise claims and their verdicts,
+  Holm-corrected per system.
+- :mod:`~experiments.stats.boundary`: how often each method asks at a bound of the
+  search space.
 - :mod:`~experiments.stats.markdown`: the tables and the whole report.
 - :mod:`~experiments.stats.command`: the command line,
 
@@ -27,6 +30,7 @@ from experiments.stats.bootstrap import (
     mean_curve_interval,
     percentile_interval,
 )
+from experiments.stats.boundary import BoundaryShare, boundary_shares
 from experiments.stats.claims import (
     PAPER_BEHIND,
     PAPER_BORE,
@@ -47,7 +51,7 @@ from experiments.stats.curves import (
     end_points,
     seed_curves,
 )
-from experiments.stats.markdown import claims_table, markdown_table, report
+from experiments.stats.markdown import boundary_table, claims_table, markdown_table, report
 from experiments.stats.ranking import CellStats, Summary, compare, rank_against_best
 from experiments.stats.significance import (
     DEFAULT_ALPHA,
@@ -67,6 +71,7 @@ __all__ = [
     "PAPER_BORE",
     "PAPER_GP",
     "PAPER_LARGEST_GAP_SYSTEM",
+    "BoundaryShare",
     "Cell",
     "CellStats",
     "Claim",
@@ -76,6 +81,8 @@ __all__ = [
     "averaged_cumulative_reward",
     "bootstrap_interval",
     "bootstrap_means",
+    "boundary_shares",
+    "boundary_table",
     "cell_rng",
     "claim",
     "claims_table",

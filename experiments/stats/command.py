@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import sys
 from pathlib import Path
 
@@ -22,6 +23,14 @@ DESCRIPTION = (
 )
 
 
+def _initial_design_size(folder: Path) -> int | None:
+    """The sweep's ``num_initial`` from its ``manifest.json`` (None if it has none)."""
+    manifest = folder / "manifest.json"
+    if not manifest.is_file():
+        return None
+    return json.loads(manifest.read_text()).get("config", {}).get("num_initial")
+
+
 def main(argv: list[str] | None = None) -> None:
     from experiments import results
 
@@ -33,15 +42,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--level", type=float, default=DEFAULT_LEVEL, help="interval coverage")
     parser.add_argument("--alpha", type=float, default=DEFAULT_ALPHA, help="rank test level")
     args = parser.parse_args(argv)
-    rows, sources = [], []
+    rows, sources, designs = [], [], set()
     try:
         for folder in args.sweeps:
+            designs.add(_initial_design_size(folder))
             path = folder / "results.csv"
             part = results.read_results(path)
             digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
             sources.append(f"`{path}` ({len(part)} rows, sha256 {digest})")
             rows.extend(part)
-        text = report(rows, sources, args.resamples, args.seed, args.level, args.alpha)
+        first_ask = max(designs - {None}, default=None)
+        text = report(rows, sources, args.resamples, args.seed, args.level, args.alpha, first_ask)
     except (results.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")
     results.write_atomic(args.out, text)

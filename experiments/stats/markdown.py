@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 
 from experiments.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
+from experiments.stats.boundary import DEFAULT_TOLERANCE, BoundaryShare, boundary_shares
 from experiments.stats.claims import (
     PAPER_LARGEST_GAP_SYSTEM,
     Claim,
@@ -16,7 +17,7 @@ from experiments.stats.curves import seed_curves
 from experiments.stats.ranking import CellStats, Summary, rank_against_best
 from experiments.stats.significance import DEFAULT_ALPHA, min_attainable_p
 
-__all__ = ["claims_table", "markdown_table", "report"]
+__all__ = ["boundary_table", "claims_table", "markdown_table", "report"]
 
 
 def _fmt(x: float) -> str:
@@ -115,6 +116,29 @@ def claims_table(
     return "\n".join(lines)
 
 
+def boundary_table(shares: Sequence[BoundaryShare]) -> str:
+    """Markdown tables of :func:`~experiments.stats.boundary.boundary_shares`, one per system.
+
+    A cell reads ``low % / high %``: the share of the method's asks at the lower and at
+    the upper bound of that dimension.
+    """
+    blocks = []
+    for system in sorted({s.system for s in shares}):
+        rows = [s for s in shares if s.system == system]
+        dims = rows[0].dimensions
+        lines = [
+            f"| {system}: method | asks | " + " | ".join(dims) + " |",
+            "|" + "---|" * (len(dims) + 2),
+        ]
+        for s in rows:
+            cells = [
+                f"{100 * lo:.0f} % / {100 * hi:.0f} %" for lo, hi in zip(s.low, s.high, strict=True)
+            ]
+            lines.append(f"| {s.method} | {s.asks} | " + " | ".join(cells) + " |")
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)
+
+
 def report(
     rows: Sequence[dict],
     sources: Sequence[str] = (),
@@ -122,8 +146,13 @@ def report(
     seed: int = 0,
     level: float = DEFAULT_LEVEL,
     alpha: float = DEFAULT_ALPHA,
+    first_ask: int | None = None,
 ) -> str:
-    """The whole markdown report: the rank table, the claims and what they rest on."""
+    """The whole markdown report: the rank table, the claims and what they rest on.
+
+    ``first_ask``: the initial design's size (the manifest's ``num_initial``), for the
+    boundary section; ``None`` leaves that section out.
+    """
     cells = seed_curves(rows)
     stats = rank_against_best(cells, resamples=resamples, seed=seed, level=level)
     claims = paper_claims(stats, alpha=alpha, level=level)
@@ -178,4 +207,17 @@ def report(
         lines += [f"| {a} ahead of {b} | {m} | {v} |" for a, b, m, v in gaps]
     else:
         lines.append(f"(needs {PAPER_LARGEST_GAP_SYSTEM} and another system with both sides)")
+    if first_ask is not None:
+        lines += [
+            "",
+            "## Asks at the search-space boundary",
+            "",
+            f"Per method and dimension, the share of its asks (iterations {first_ask} on, "
+            "after the shared initial design) whose unit-cube coordinate lies within "
+            f"{100 * DEFAULT_TOLERANCE:g} % of the range's lower / upper bound. Where the "
+            "best value lies on a bound, a method that asks at the corners wins there "
+            "for a reason that says little about its model.",
+            "",
+            boundary_table(boundary_shares(rows, first_ask)),
+        ]
     return "\n".join(lines) + "\n"

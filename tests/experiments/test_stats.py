@@ -301,3 +301,31 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
     assert "## The largest gap on panda_reach" in text
     with pytest.raises(SystemExit, match="error: .*results.csv"):
         stats.main([str(tmp_path / "missing"), "--out", str(out)])
+
+
+def test_the_boundary_share_counts_asks_at_each_bound_after_the_design() -> None:
+    def row(method, iteration, x, noise_std=1.0):
+        return {
+            "system": "panda_reach",
+            "method": method,
+            "seed": 0,
+            "iteration": iteration,
+            "x": x,
+            "phi": {"temperature": x[0], "noise_std": noise_std},  # noise_std held fixed
+            "psi": {"box_x_mean": x[1]},
+        }
+
+    rows = [row("bore-mlp", 0, [0.0, 0.0]), row("tpe", 0, [0.0, 0.0])]  # the shared design
+    rows += [row("bore-mlp", t, [0.004, 0.5 + 0.1 * t]) for t in (1, 2, 3)]
+    rows += [row("bore-mlp", 4, [0.995, 0.5])]
+    rows += [row("tpe", t, [0.5, 0.5]) for t in (1, 2, 3, 4)]
+    bore, tpe = stats.boundary_shares(rows, first_ask=1)
+    assert bore.dimensions == ("temperature", "box_x_mean") and bore.asks == 4
+    np.testing.assert_allclose(bore.low, [0.75, 0.0])
+    np.testing.assert_allclose(bore.high, [0.25, 0.0])
+    np.testing.assert_allclose(bore.either, [1.0, 0.0])
+    np.testing.assert_allclose(tpe.either, [0.0, 0.0])
+    table = stats.boundary_table([bore, tpe])
+    assert "| bore-mlp | 4 | 75 % / 25 % | 0 % / 0 % |" in table
+    with pytest.raises(ValueError, match="tolerance"):
+        stats.boundary_shares(rows, first_ask=1, tolerance=0.5)
