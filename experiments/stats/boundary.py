@@ -47,7 +47,11 @@ class BoundaryShare:
 
 
 def dimension_names(rows: Sequence[dict]) -> tuple[str, ...]:
-    """The names of ``x``'s entries in one system's rows: ``phi``'s keys, then ``psi``'s.
+    """The names of ``x``'s entries in one system's rows, in the search space's order.
+
+    That order is :func:`amppi.envs.task_space`'s: ``phi``'s keys, then every
+    ``<theta>_mean`` of ``psi``, then every ``<theta>_std`` (a row's ``psi`` lists them
+    per theta, mean and std side by side).
 
     A value the space holds fixed (the Panda's ``noise_std``) is in ``phi`` but not in
     ``x``: where ``phi`` and ``psi`` name more values than ``x`` has, the ones that take a
@@ -55,13 +59,14 @@ def dimension_names(rows: Sequence[dict]) -> tuple[str, ...]:
     still differs, the entries are named ``x0``, ``x1``, ...
     """
     first = rows[0]
-    names = (*first["phi"], *first["psi"])
+    psi = list(first["psi"])
+    means = [n for n in psi if n.endswith("_mean")]
+    stds = [n for n in psi if n.endswith("_std")]
+    others = [n for n in psi if n not in means and n not in stds]
+    names = (*first["phi"], *means, *stds, *others)
     d = len(first["x"])
     if len(names) != d:
-        values = {
-            n: {(*r["phi"].values(), *r["psi"].values())[k] for r in rows}
-            for k, n in enumerate(names)
-        }
+        values = {n: {r["phi"].get(n, r["psi"].get(n)) for r in rows} for n in names}
         names = tuple(n for n in names if len(values[n]) > 1)
     return names if len(names) == d else tuple(f"x{k}" for k in range(d))
 
