@@ -59,10 +59,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jaxtyping import Array, Float
-from mujoco import mjx
 
 from amppi.envs import mjx_common
 from amppi.envs.base import Env, Task
+from amppi.envs.mjx_common import mjx
 
 __all__ = [
     "SOLVER",
@@ -160,12 +160,17 @@ def initial_data(model: mujoco.MjModel) -> mujoco.MjData:
 def make_env(
     config: FetchReachConfig = FetchReachConfig(),
     solver: str | mjx_common.SolverSettings = SOLVER,
+    impl: str = "jax",
 ) -> Env:
     """The FetchReach :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``.
 
     ``solver`` (a name in :data:`SOLVERS` or explicit settings) sets the model's
     constraint solver for every substep; the fixed start state
-    (:func:`initial_data`) is computed by C MuJoCo under the same settings.
+    (:func:`initial_data`) is computed by C MuJoCo under the same settings. ``impl``
+    picks MJX's implementation, ``"jax"`` or ``"warp"`` (module docstring).
+
+    Raises:
+        ValueError: for an unknown ``impl``, or ``"warp"`` without warp-lang installed.
     """
     mj_model = load_model(solver)
     mj_data = initial_data(mj_model)
@@ -173,8 +178,8 @@ def make_env(
     gripper = mj_model.body("robot0:gripper_link").id
     fingers = np.array([mj_model.joint(name).qposadr[0] for name in FINGERS])
     goal = jnp.asarray(mj_data.site_xpos[grip] + np.asarray(config.goal_offset))
-    model = mjx_common.put_model(mj_model)
-    start = mjx_common.put_data(mj_model, mj_data)
+    model = mjx_common.put_model(mj_model, impl)
+    start = mjx_common.put_data(mj_model, mj_data, impl)
     rotation = jnp.asarray(GRIPPER_ROTATION)
 
     def reset(key: Array, theta: Float[Array, " 1"]) -> mjx.Data:
@@ -199,16 +204,19 @@ def make_env(
     return Env(reset=reset, step=step, reward=reward)
 
 
-def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:
+def make_task(
+    solver: str | mjx_common.SolverSettings = SOLVER, impl: str = "jax", **overrides
+) -> Task:
     """FetchReach with Table 1's settings: T = 12, K = 3, n_e = 10 (section 5.4), 200 steps.
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
+        impl: MJX's implementation, ``"jax"`` or ``"warp"`` (MuJoCo Warp).
         overrides: :class:`~amppi.envs.base.Task` fields to replace.
     """
     task = Task(
         name="fetch_reach",
-        env=make_env(solver=solver),
+        env=make_env(solver=solver, impl=impl),
         action_low=(-1.0,) * ACTION_DIM,
         action_high=(1.0,) * ACTION_DIM,
         theta_names=("damping_scale",),

@@ -29,6 +29,14 @@ not simply scale by 1/kappa_m (the feet's ``dof_invweight0`` moves by up to 1.9x
 kappa_m = 2 against that guess), so :func:`amppi.envs.mjx_common.scale_mass`
 recomputes them exactly from a 9 x 9 inverse per control step; ``body_subtreemass``
 is scaled too. Unused by MJX here: ``actuator_acc0`` (muscles only) and ``dof_M0``.
+
+**Implementation** (``impl``, :data:`amppi.envs.mjx_common.IMPLS`): MJX's JAX pipeline
+(the default) or MuJoCo Warp (``impl="warp"``; ``--system-option half_cheetah.impl=warp``).
+Every edit theta makes is to a field Warp batches, so ``vmap`` over theta is one Warp
+launch per kernel. Warp's contact buffer is shared by all worlds of a batched step and
+sized for ``warp_worlds`` of them (:data:`CONTACTS_PER_WORLD` each; C MuJoCo counted at
+most 4 contacts per world over ten 200-step random-action runs); pass the sweep's batch
+(``--system-option half_cheetah.warp_worlds=N``) where it exceeds the default.
 """
 
 from __future__ import annotations
@@ -40,15 +48,17 @@ import jax
 import jax.numpy as jnp
 import mujoco
 from jaxtyping import Array, Float
-from mujoco import mjx
 
 from amppi.envs import mjx_common
 from amppi.envs.base import Env, Task
+from amppi.envs.mjx_common import mjx
 
 __all__ = [
+    "CONTACTS_PER_WORLD",
     "SOLVER",
     "SOLVERS",
     "SUBSTEPS",
+    "WARP_WORLDS",
     "HalfCheetahConfig",
     "load_model",
     "make_env",
@@ -58,6 +68,11 @@ __all__ = [
 #: Physics steps per control step (gymnasium's ``frame_skip``).
 SUBSTEPS = 5
 ACTION_DIM = 6
+#: Room per world in MuJoCo Warp's shared contact buffer (impl="warp").
+CONTACTS_PER_WORLD = 16
+#: Worlds one batched step may simulate under impl="warp" by default: above the paper
+#: sweep's batch on the GPU (11 methods x 10 seeds x 10 episodes x (K + 1) = 12,100).
+WARP_WORLDS = 16384
 _XML = ("gymnasium", "envs/mujoco/assets/half_cheetah.xml")
 
 SOLVERS = {
@@ -111,16 +126,23 @@ def load_model(solver: str | mjx_common.SolverSettings = SOLVER) -> mujoco.MjMod
 def make_env(
     config: HalfCheetahConfig = HalfCheetahConfig(),
     solver: str | mjx_common.SolverSettings = SOLVER,
+    impl: str = "jax",
+    warp_worlds: int = WARP_WORLDS,
 ) -> Env:
     """The Half-Cheetah :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``.
 
     ``solver`` (a name in :data:`SOLVERS` or explicit settings) sets the model's
-    constraint solver, for MPPI's rollouts and the true system alike.
+    constraint solver, for MPPI's rollouts and the true system alike. ``impl`` picks
+    MJX's implementation (``"jax"`` or ``"warp"``); ``warp_worlds`` sizes Warp's shared
+    contact buffer for that many worlds per batched step (module docstring).
+
+    Raises:
+        ValueError: for an unknown ``impl``, or ``"warp"`` without warp-lang installed.
     """
     mj_model = load_model(solver)
-    model = mjx_common.put_model(mj_model)
+    model = mjx_common.put_model(mj_model, impl)
     basis = mjx_common.mass_basis(mj_model)
-    blank = mjx.make_data(model)
+    blank = mjx_common.make_data(mj_model, impl, warp_worlds, CONTACTS_PER_WORLD)
     noise = config.reset_noise_scale
 
     def scaled(theta: Float[Array, " 1"]) -> mjx.Model:
@@ -146,16 +168,23 @@ def make_env(
     return Env(reset=reset, step=step, reward=reward)
 
 
-def make_task(solver: str | mjx_common.SolverSettings = SOLVER, **overrides) -> Task:
+def make_task(
+    solver: str | mjx_common.SolverSettings = SOLVER,
+    impl: str = "jax",
+    warp_worlds: int = WARP_WORLDS,
+    **overrides,
+) -> Task:
     """Half-Cheetah with Table 1's settings: T = 15, K = 10, n_e = 10 (section 5.4), 200 steps.
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
+        impl: MJX's implementation, ``"jax"`` or ``"warp"`` (MuJoCo Warp).
+        warp_worlds: ``impl="warp"`` only: the most worlds one batched step simulates.
         overrides: :class:`~amppi.envs.base.Task` fields to replace.
     """
     task = Task(
         name="half_cheetah",
-        env=make_env(solver=solver),
+        env=make_env(solver=solver, impl=impl, warp_worlds=warp_worlds),
         action_low=(-1.0,) * ACTION_DIM,
         action_high=(1.0,) * ACTION_DIM,
         theta_names=("mass_scale",),

@@ -1,17 +1,45 @@
 """Helpers shared by the MJX systems: model loading, solver settings, substeps, mass scaling.
 
 The C-side helpers (:func:`load_model`, :func:`disable_contacts`, :class:`SolverSettings`,
-:func:`mass_basis`, :func:`put_model`, :func:`put_data`) run once in Python when a task
-is built; the JAX-side ones (:func:`substeps`, :func:`scale_mass`) are pure and run under
-``jit``/``vmap`` with a traced scale, so a new ``theta`` never recompiles.
+:func:`mass_basis`, :func:`put_model`, :func:`make_data`, :func:`put_data`) run once in
+Python when a task is built; the JAX-side ones (:func:`substeps`, :func:`scale_mass`) are
+pure and run under ``jit``/``vmap`` with a traced scale, so a new ``theta`` never recompiles.
+
+**Implementations** (:data:`IMPLS`). ``"jax"`` is MJX's pure-JAX pipeline. ``"warp"`` is
+MuJoCo Warp behind MJX's FFI (``mjx.put_model(..., impl="warp")``, needs ``warp-lang``:
+``pip install 'amppi[warp]'``): the same ``mjx.Model``/``mjx.Data`` pytrees and
+``mjx.step``, float32 only, with the model fields theta edits (``body_mass``,
+``body_inertia``, ``body_subtreemass``, ``body_invweight0``, ``dof_invweight0``,
+``dof_damping``) batchable under ``vmap``. Two things differ for a batched step:
+
+* Warp's contact buffer is one array **shared by all the worlds of a batched call**
+  (``naconmax`` entries, fixed when the ``mjx.Data`` is made), not one per world. Sized
+  for one world, a batch overflows it: Warp prints "broadphase overflow" and drops
+  contacts (a 64-world cheetah batch then ends 1.6 away from MJX-JAX in ``qpos``). So
+  :func:`make_data` / :func:`put_data` size it as ``worlds x contacts_per_world``, with
+  ``worlds`` the most worlds one batched step will simulate (the product of every
+  ``vmap`` around the step). It costs on the CPU: a cheetah step at 8 worlds took 38 ms
+  with 128 entries, 213 ms with 786,432.
+* Warp prints a line from inside the kernel whenever a world's constraint solver stops
+  at ``opt.iterations`` (or its line search at ``opt.ls_iterations``). MJX-JAX and C
+  MuJoCo stop there silently. The ``"fast"`` presets cap the iterations on purpose, so
+  :func:`put_model` switches those two warnings off; the buffer-overflow ones stay on.
+
+Importing this module imports ``mujoco.mjx`` (as :data:`mjx`) without the two lines
+MJX prints where warp-lang is not installed ("Failed to import warp: No module named
+'warp'" and the same for its vendored ``mujoco_warp``); anything else it prints passes
+through.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
 import pathlib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import ModuleType
 from typing import NamedTuple
 
 import jax
@@ -19,19 +47,22 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jaxtyping import Array, Float, Scalar
-from mujoco import mjx
 
 from amppi import linalg
 
 __all__ = [
     "DEFAULT_SOLVER",
+    "IMPLS",
     "SOLVER_TYPES",
     "MassBasis",
     "SolverSettings",
+    "check_impl",
     "disable_contacts",
     "installed_file",
     "load_model",
+    "make_data",
     "mass_basis",
+    "mjx",
     "put_data",
     "put_model",
     "resolve_solver",
@@ -39,6 +70,55 @@ __all__ = [
     "solver_options",
     "substeps",
 ]
+
+#: What ``mujoco.mjx`` prints on import where warp-lang is absent (and nothing else is wrong).
+_ABSENT_WARP_LINES = frozenset(
+    {
+        "Failed to import warp: No module named 'warp'",
+        "Failed to import mujoco_warp: No module named 'warp'",
+    }
+)
+
+
+def _import_mjx() -> ModuleType:
+    """``mujoco.mjx``, without the lines it prints because warp-lang is not installed."""
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        from mujoco import mjx as module  # noqa: PLC0415 (here to catch what it prints)
+    for line in printed.getvalue().splitlines():
+        if line not in _ABSENT_WARP_LINES:
+            print(line)
+    return module
+
+
+mjx = _import_mjx()
+
+#: The MJX implementations a system may run on: MJX's JAX pipeline or MuJoCo Warp.
+IMPLS = ("jax", "warp")
+
+
+def _warp_installed() -> bool:
+    try:
+        import warp  # noqa: F401, PLC0415
+    except ImportError:
+        return False
+    return True
+
+
+def check_impl(impl: str) -> str:
+    """``impl`` itself, if it is one of :data:`IMPLS` and can run here.
+
+    Raises:
+        ValueError: for an unknown name, or ``"warp"`` where warp-lang is not installed.
+    """
+    if impl not in IMPLS:
+        raise ValueError(f"impl must be one of {', '.join(IMPLS)}, got {impl!r}")
+    if impl == "warp" and not _warp_installed():
+        raise ValueError(
+            "impl='warp' runs MJX on MuJoCo Warp, which needs the warp-lang package: "
+            "pip install 'amppi[warp]'"
+        )
+    return impl
 
 
 def installed_file(package: str, relative_path: str) -> pathlib.Path:
@@ -69,7 +149,15 @@ def load_model(package: str, relative_path: str) -> mujoco.MjModel:
     Returns:
         A fresh ``mujoco.MjModel`` the caller may modify.
     """
-    model = mujoco.MjModel.from_xml_path(str(installed_file(package, relative_path)))
+    spec = mujoco.MjSpec.from_file(str(installed_file(package, relative_path)))
+    # <compiler settotalmass> is deprecated (MuJoCo warns on every compile); the call it
+    # names instead gives the same model (every array equal, checked for the cheetah).
+    total_mass = spec.compiler.settotalmass
+    spec.compiler.settotalmass = -1.0
+    model = spec.compile()
+    if total_mass > 0:
+        mujoco.mj_setTotalmass(model, total_mass)
+        mujoco.mj_setConst(model, mujoco.MjData(model))
     model.geom_margin[:] = 0.0
     model.geom_gap[:] = 0.0
     return model
@@ -181,17 +269,67 @@ def resolve_solver(
     return presets[solver]
 
 
-def put_model(model: mujoco.MjModel) -> mjx.Model:
-    """``mjx.put_model`` with the pure-JAX implementation (the one the scaling helpers edit)."""
-    return mjx.put_model(model, impl="jax")
+def put_model(model: mujoco.MjModel, impl: str = "jax") -> mjx.Model:
+    """``mjx.put_model`` under ``impl`` (:data:`IMPLS`).
 
-
-def put_data(model: mujoco.MjModel, data: mujoco.MjData) -> mjx.Data:
-    """``mjx.put_data`` with integer arrays in JAX's default integer type, as ``mjx.step`` returns.
-
-    C MuJoCo stores contact geom ids as int32; with x64 enabled ``mjx.step`` returns
-    them as int64, which a ``lax.scan`` carry would reject.
+    For ``"warp"``, the solver's iteration-limit warnings are switched off (module
+    docstring); the buffer-overflow warnings stay on.
     """
+    device_model = mjx.put_model(model, impl=check_impl(impl))
+    if impl == "warp":
+        from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType  # noqa: PLC0415
+
+        quiet = ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS) & OverflowType.ALL
+        option = device_model.opt
+        warn = int(option._impl.warn_overflow) & int(quiet)
+        device_model = device_model.replace(
+            opt=option.replace(_impl=option._impl.replace(warn_overflow=warn))
+        )
+    return device_model
+
+
+def _warp_sizes(model: mujoco.MjModel, worlds: int, contacts_per_world: int) -> dict:
+    """``naconmax`` for a batch of ``worlds`` (none where contacts are disabled)."""
+    if not isinstance(worlds, int) or worlds < 1:
+        raise ValueError(f"worlds must be an int >= 1, got {worlds!r}")
+    contacts_off = model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return {"naconmax": 0 if contacts_off else worlds * contacts_per_world}
+
+
+def make_data(
+    model: mujoco.MjModel, impl: str = "jax", worlds: int = 1, contacts_per_world: int = 16
+) -> mjx.Data:
+    """``mjx.make_data`` under ``impl``; for ``"warp"``, with room for a batch of ``worlds``.
+
+    Args:
+        model: the C model (MuJoCo Warp builds its data from it, not from an ``mjx.Model``).
+        impl: one of :data:`IMPLS`.
+        worlds: ``"warp"`` only: the most worlds one batched step will simulate; the
+            shared contact buffer holds ``worlds * contacts_per_world`` contacts.
+        contacts_per_world: ``"warp"`` only: contacts (and broad-phase pairs) per world.
+    """
+    if check_impl(impl) == "jax":
+        return mjx.make_data(mjx.put_model(model, impl="jax"))
+    return mjx.make_data(model, impl="warp", **_warp_sizes(model, worlds, contacts_per_world))
+
+
+def put_data(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    impl: str = "jax",
+    worlds: int = 1,
+    contacts_per_world: int = 16,
+) -> mjx.Data:
+    """``mjx.put_data`` under ``impl``, its arrays as ``mjx.step`` returns them.
+
+    For ``"jax"``, integer arrays are cast to JAX's default integer type: C MuJoCo
+    stores contact geom ids as int32; with x64 enabled ``mjx.step`` returns them as
+    int64, which a ``lax.scan`` carry would reject. For ``"warp"`` (float32 always),
+    ``worlds`` and ``contacts_per_world`` size the contact buffer as in :func:`make_data`.
+    """
+    if check_impl(impl) == "warp":
+        sizes = _warp_sizes(model, worlds, contacts_per_world)
+        return mjx.put_data(model, data, impl="warp", **sizes)
     device_data = mjx.put_data(model, data, impl="jax")
     integer = jnp.asarray(0).dtype
     return jax.tree.map(
