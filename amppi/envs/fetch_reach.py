@@ -48,6 +48,22 @@ acceleration of weld constraints; MJX 3.17 does not. With that term removed from
 the C pipeline, this system matches ``mj_step`` to float32 round-off (grip site
 within 1e-4 m over 50 random steps); with it, the grip sites drift apart by about
 1-2 cm over 50 random full-scale steps.
+
+**Implementation** (``impl``, :data:`amppi.envs.mjx_common.IMPLS`): MJX's JAX pipeline
+(the default) or MuJoCo Warp (``impl="warp"``; ``--system-option fetch_reach.impl=warp``);
+``dof_damping`` is a field Warp batches, so ``vmap`` over theta stays one Warp launch per
+kernel, and with contacts disabled Warp needs no contact buffer. **MuJoCo Warp adds the
+weld's ``Jdot * qvel`` term, as C MuJoCo does**, so under Warp this system matches
+``mj_step`` itself and differs from MJX-JAX by that term: on the CPU, 5 random control
+steps (100 physics steps) at damping scales 1 / 5 / 20 under ``fast``, Warp against
+``mj_step`` at most 1.1e-4 / 6.6e-5 / 2.9e-5 in qpos (2.4e-5 m at the grip), MJX-JAX
+against ``mj_step`` without the term 4.7e-7 / 7.2e-6 / 7.3e-5, while ``mj_step`` with and
+without the term differ by 8.6e-3 / 4.5e-3 / 2.3e-3 (2.0e-3 m at the grip at scale 1):
+the first CPU try's 1.5e-2 between Warp and MJX-JAX is that term, not the solver preset. Warp's "solver iterations limit reached"
+line is the ``fast`` preset's cap of 2 iterations: C MuJoCo stops there too on 14 % of
+physics steps, silently, and never needs more than 2 under the XML's own 100 (so the
+capped and the default trajectories agree exactly; :data:`SOLVERS`);
+:func:`amppi.envs.mjx_common.put_model` switches that warning off.
 """
 
 from __future__ import annotations
