@@ -10,6 +10,7 @@ candidate never recompiles.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -75,6 +76,23 @@ class EvalConfig:
     num_episodes: int | None = None
     episode_length: int | None = None
 
+    def resolve(self, defaults: Task | EvalConfig) -> EvalConfig:
+        """This config with every ``None`` field taken from ``defaults``.
+
+        Args:
+            defaults: anything with the four fields as ints: a :class:`~amppi.envs.Task`
+                (its Table 1 sizes) or an already resolved :class:`EvalConfig`.
+
+        Returns:
+            An :class:`EvalConfig` without ``None`` fields; resolving it again gives it back.
+        """
+        return EvalConfig(
+            **{
+                name: getattr(defaults, name) if value is None else value
+                for name, value in dataclasses.asdict(self).items()
+            }
+        )
+
 
 def make_controller(
     task: Task, num_samples: int | None = None, horizon: int | None = None, **options: Any
@@ -86,9 +104,10 @@ def make_controller(
     :class:`~amppi.control.Controller`'s ``step(key, cstate, state, params, psi)`` gives
     an ``(A,)`` action; see :func:`amppi.control.mppi` for a full example.
     """
+    sizes = EvalConfig(num_samples=num_samples, horizon=horizon).resolve(task)
     config = MPPIConfig(
-        num_samples or task.num_samples,
-        horizon or task.horizon,
+        sizes.num_samples,
+        sizes.horizon,
         task.action_low,
         task.action_high,
         **options,
@@ -111,15 +130,15 @@ class Trajectory(NamedTuple):
     rewards: Float[Array, " L"]
 
 
-def _make_episode(task: Task, config: EvalConfig, record: bool) -> Callable:
+def _make_episode(task: Task, sizes: EvalConfig, record: bool) -> Callable:
     """``episode(key, params, psi)``: ``(rewards, non-finite rollouts, kept plans)`` per
-    step, plus ``(states, actions)`` when ``record``; MPPI against the true theta."""
-    num_samples = config.num_samples or task.num_samples
-    horizon = config.horizon or task.horizon
-    episode_length = config.episode_length or task.episode_length
+    step, plus ``(states, actions)`` when ``record``; MPPI against the true theta.
+
+    ``sizes`` is resolved (:meth:`EvalConfig.resolve`): no ``None`` field."""
     env = task.env
     true_theta = jnp.asarray(task.true_theta)
-    controller = make_controller(task, num_samples, horizon)
+    controller = make_controller(task, sizes.num_samples, sizes.horizon)
+    episode_length = sizes.episode_length
 
     def episode(key: Array, params: MPPIParams, psi: GammaParams):
         reset_key, plan_key, steps_key = jax.random.split(key, 3)
@@ -149,7 +168,7 @@ def make_trajectory(
     For pictures and analysis of a tuned controller (``experiments/render.py``); the
     evaluation itself does not record states.
     """
-    episode = _make_episode(task, config, record=True)
+    episode = _make_episode(task, config.resolve(task), record=True)
 
     def trajectory(key: Array, params: MPPIParams, psi: GammaParams) -> Trajectory:
         rewards, _, _, states, actions = episode(key, params, psi)
@@ -179,8 +198,9 @@ def make_evaluate(
         params, psi = task.decode(jax.numpy.full(task.space.ndim, 0.5))  # x: (d,)
         g, metrics = evaluate(jax.random.key(0), params, psi)  # (), returns (2,)
     """
-    num_episodes = config.num_episodes or task.num_episodes
-    step_outputs = _make_episode(task, config, record=False)
+    sizes = config.resolve(task)
+    num_episodes = sizes.num_episodes
+    step_outputs = _make_episode(task, sizes, record=False)
 
     def episode(key: Array, params: MPPIParams, psi: GammaParams):
         rewards, nonfinite, kept = step_outputs(key, params, psi)
@@ -365,7 +385,7 @@ def make_chunked_run(
         raise ValueError(
             f"the initial design takes {told_count} iterations, more than iterations={iterations}"
         )
-    evaluate = make_evaluate(task, config)
+    evaluate = make_evaluate(task, config.resolve(task))
     ids = tuple(int(i) for i in method_ids)
     dim = task.space.ndim
 

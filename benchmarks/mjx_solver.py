@@ -175,14 +175,13 @@ def bench(
         horizon=sizes.horizon,
         num_episodes=sizes.num_episodes,
         episode_length=sizes.episode_length,
-    )
+    ).resolve(task)
     optimisers = [registry.make("random", task.space.ndim, iterations)] * sizes.methods
     run = make_run(task, optimisers, range(sizes.methods), iterations, config)
     keys = jnp.stack([jax.random.key(s) for s in range(sizes.seeds)])
     compile_s, iteration_s, result = time_iterations(run, keys, iterations, repeats)
     g = np.asarray(result.g)
-    num_samples = sizes.num_samples or task.num_samples
-    horizon = sizes.horizon or task.horizon
+    num_samples, horizon = config.num_samples, config.horizon
     substeps = importlib.import_module(f"amppi.envs.{system}").SUBSTEPS
     depth = sizes.episode_length * (horizon + 1) * substeps
     mppi = time_mppi_step(task, repeats) if mppi_step else (None, None)

@@ -89,7 +89,7 @@ import numpy as np  # noqa: E402
 from amppi import envs, sharding  # noqa: E402
 from amppi.control import Controller  # noqa: E402
 from amppi.envs.base import Task  # noqa: E402
-from amppi.loop import make_controller  # noqa: E402
+from amppi.loop import EvalConfig, make_controller  # noqa: E402
 from benchmarks.common import machine  # noqa: E402
 
 
@@ -127,7 +127,7 @@ def time_episode(episode, key, repeats: int) -> tuple[float, np.ndarray]:
 
 
 def rollout_rows(task: Task, counts: list[int], args: argparse.Namespace) -> list[dict]:
-    horizon = args.horizon or task.horizon
+    horizon = EvalConfig(horizon=args.horizon).resolve(task).horizon
     key = jax.random.key(0)
     rows = []
     for scaling in ("strong", "weak"):

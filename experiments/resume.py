@@ -52,7 +52,7 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     not part of it.
     """
     task = config.task(system)
-    evaluation = config.eval_config()
+    evaluation = config.eval_config().resolve(task)
     options = dict(config.system_options_for(system))
     return provenance.jsonable(
         {
@@ -61,12 +61,7 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
             },
             "system_options": options,
             "solver": _solver_record(system, options.get("solver")),
-            "evaluation": {
-                "num_samples": evaluation.num_samples or task.num_samples,
-                "horizon": evaluation.horizon or task.horizon,
-                "num_episodes": evaluation.num_episodes or task.num_episodes,
-                "episode_length": evaluation.episode_length or task.episode_length,
-            },
+            "evaluation": dataclasses.asdict(evaluation),
             "iterations": config.iterations,
             "batch": config.batch,
             "initial_design": {"num_initial": config.num_initial, "kind": config.initial_design},

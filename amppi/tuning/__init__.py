@@ -360,7 +360,7 @@ def tune(
             isinstance(value, bool) or not isinstance(value, int) or value < 1
         ):
             raise ValueError(f"{field} must be an int >= 1 or None, got {value!r}")
-    config = EvalConfig(**{k: getattr(task, k) if v is None else v for k, v in sizes.items()})
+    config = EvalConfig(**sizes).resolve(task)
     if num_initial is None:
         num_initial = min(_DEFAULT_NUM_INITIAL, iterations)
     design = design_size(num_initial, initial_design)

@@ -227,12 +227,8 @@ class TuneResult:
         if not math.isfinite(point.g):
             raise ValueError(f"method {method!r}: every evaluation failed, nothing to build")
         params, psi = self.task.decode(jnp.asarray(point.x))
-        controller = make_controller(
-            self.task,
-            num_samples or self.config.num_samples,
-            horizon or self.config.horizon,
-            **options,
-        )
+        sizes = EvalConfig(num_samples=num_samples, horizon=horizon).resolve(self.config)
+        controller = make_controller(self.task, sizes.num_samples, sizes.horizon, **options)
         return TunedController(controller, params, psi)
 
     def summary(self) -> str:
