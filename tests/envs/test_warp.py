@@ -124,3 +124,89 @@ def test_cheetah_under_warp_matches_jax_and_c_mujoco_after_100_steps():
     assert np.abs(ref - ref[1]).max() > 0.05  # theta moves the state
     np.testing.assert_allclose(qposs["warp"], qposs["jax"], atol=2e-5)
     np.testing.assert_allclose(qposs["warp"], ref, atol=2e-5)
+
+
+def fetch_c_trajectory(scale, actions, substep):
+    """``(N, 3)`` grip positions and ``(N, nq)`` qpos of C MuJoCo's FetchReach."""
+    model = fetch_reach.load_model()
+    data = fetch_reach.initial_data(model)
+    model.dof_damping[:] *= scale
+    return c_trajectory(model, data, actions, substep)
+
+
+@pytest.mark.slow  # compiles the Fetch program under both implementations
+def test_fetch_under_warp_matches_c_mujoco_with_the_welds_jdot_v_term():
+    """Three damping scales, 5 random control steps (100 physics steps) from the fixed start.
+
+    MuJoCo Warp, like C's ``mj_step`` and unlike MJX-JAX, adds ``Jdot * qvel`` to the
+    weld's reference acceleration: Warp matches ``mj_step`` and differs from MJX-JAX as
+    much as ``mj_step`` does from ``mj_step`` without the term. Measured (CPU): Warp
+    against ``mj_step`` at most 1.1e-4 in qpos and 2.4e-5 m at the grip; MJX-JAX against
+    ``mj_step`` without the term 7.3e-5 and 7.0e-5 m; the term itself moves qpos by
+    8.6e-3 at scale 1 (2.0e-3 m at the grip).
+    """
+    pytest.importorskip("warp")
+    scales = (1.0, 5.0, 20.0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.0, 1.0, (CONTROL_STEPS["fetch_reach"], 3))
+    env = fetch_reach.make_env(impl="warp")
+    grip = fetch_reach.load_model().site("robot0:grip").id
+
+    def world(theta):
+        def body(state, action):
+            after = env.step(state, action, theta)
+            return after, (after.site_xpos[grip], after.qpos)
+
+        return jax.lax.scan(body, env.reset(None, theta), jnp.asarray(actions, jnp.float32))[1]
+
+    grips, qposs = jax.device_get(jax.jit(jax.vmap(world))(jnp.array(scales)[:, None]))
+    for i, scale in enumerate(scales):
+        ref_grip, ref_qpos = fetch_c_trajectory(scale, actions, mujoco.mj_step)
+        np.testing.assert_allclose(grips[i], ref_grip, atol=2e-4)
+        np.testing.assert_allclose(qposs[i], ref_qpos, atol=1e-3)
+    _, without_term = fetch_c_trajectory(1.0, actions, step_without_jdotv)
+    assert np.abs(qposs[0] - without_term).max() > 5e-3
+
+
+def episode_returns(system, impl, config, params, psi, **options):
+    """``(n_e,)`` MPPI episode returns of ``system`` under ``impl``, key 0."""
+    task = make(system, impl=impl, **options)
+    evaluate = make_evaluate(task, config)
+    returns = jax.jit(lambda key: evaluate(key, params, psi)[1].returns)(jax.random.key(0))
+    return np.asarray(returns).ravel()
+
+
+def assert_warp_matches_jax(system, config, temperature, min_spread, **options):
+    """MPPI at (temperature, sigma 0.3), psi = (1, 0.05), common random numbers: under
+    Warp the mean return lies within 0.1 and every episode within 0.25 of MJX-JAX's
+    episode std (the solver presets' closed-loop tolerance, ``test_solver``)."""
+    params = MPPIParams(jnp.asarray(temperature), jnp.asarray(0.3))
+    psi = GammaParams(jnp.array([1.0]), jnp.array([0.05]))
+    on_jax = episode_returns(system, "jax", config, params, psi)
+    on_warp = episode_returns(system, "warp", config, params, psi, **options)
+    print(f"{system}: jax {on_jax}, warp {on_warp}")
+    spread = np.std(on_jax)
+    assert spread > min_spread
+    assert abs(np.mean(on_warp) - np.mean(on_jax)) < 0.1 * spread
+    assert np.max(np.abs(on_warp - on_jax)) < 0.25 * spread
+
+
+@pytest.mark.slow
+def test_cheetah_closed_loop_returns_under_warp_match_jax():
+    """Half-Cheetah, K = 32, T = 5, 8-step episodes x 6, phi = (0.1, 0.3), psi = (1, 0.05)."""
+    pytest.importorskip("warp")
+    config = EvalConfig(num_samples=32, horizon=5, num_episodes=6, episode_length=8)
+    assert_warp_matches_jax(
+        "half_cheetah", config, temperature=0.1, min_spread=0.1, warp_worlds=6 * 32
+    )
+
+
+@pytest.mark.slow
+def test_fetch_closed_loop_returns_under_warp_match_jax():
+    """FetchReach, K = 32, T = 4, 6-step episodes x 4, phi = (0.02, 0.3), psi = (1, 0.05).
+
+    The plan models differ by the weld's Jdot * qvel term (Warp has it, MJX-JAX not).
+    """
+    pytest.importorskip("warp")
+    config = EvalConfig(num_samples=32, horizon=4, num_episodes=4, episode_length=6)
+    assert_warp_matches_jax("fetch_reach", config, temperature=0.02, min_spread=1e-3)
