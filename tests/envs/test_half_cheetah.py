@@ -74,6 +74,18 @@ def test_matches_c_mujoco_for_50_steps_at_two_mass_scales(solver):
         np.testing.assert_allclose(rewards[i], ref_reward, atol=1e-6)
 
 
+def test_model_without_the_deprecated_settotalmass_equals_the_xmls():
+    """load_model replaces <compiler settotalmass="14"> by mj_setTotalmass + mj_setConst."""
+    model = half_cheetah.load_model()
+    path = mjx_common.installed_file(*half_cheetah._XML)
+    reference = mujoco.MjModel.from_xml_path(str(path))  # prints MuJoCo's deprecation
+    np.testing.assert_allclose(model.body_mass.sum(), 14.0, rtol=1e-12)
+    for field in ("body_mass", "body_inertia", "body_subtreemass", "body_invweight0"):
+        np.testing.assert_allclose(getattr(model, field), getattr(reference, field), rtol=1e-12)
+    np.testing.assert_allclose(model.dof_invweight0, reference.dof_invweight0, rtol=1e-12)
+    np.testing.assert_allclose(model.actuator_acc0, reference.actuator_acc0, rtol=1e-12)
+
+
 def test_mass_scale_recomputes_invweights_like_mj_setconst():
     model = half_cheetah.load_model()
     with jax.enable_x64(True):
