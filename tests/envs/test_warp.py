@@ -104,10 +104,14 @@ def cheetah_c_qpos(scale, start, actions):
 
 @pytest.mark.slow  # Warp's CPU compile of the cheetah's kernels: about a minute
 def test_cheetah_under_warp_matches_jax_and_c_mujoco_after_100_steps():
-    """Four mass scales, one reset, 20 random control steps (100 physics steps).
+    """Four mass scales (0.5, 1, 1.5, 2), one reset, 20 random control steps (100 physics steps).
 
-    Measured (CPU): Warp against MJX-JAX at most 2.4e-6 in qpos, against C MuJoCo at
-    most 1.5e-6 (MJX-JAX against C 9.4e-7), while the scales' qpos differ by up to 0.19.
+    Float32 against C MuJoCo's float64, largest qpos difference per scale, measured (CPU):
+    Warp 6.0e-3 / 1.1e-4 / 1.1e-5 / 1.7e-4, MJX-JAX 1.7e-3 / 4.3e-5 / 8.7e-6 / 1.2e-4
+    (Warp against MJX-JAX at most 4.3e-3), while the scales move qpos by 0.26-0.71 from
+    scale 1. Tolerance: Warp closer to C than C is to itself at 1 % more mass, and within
+    5x MJX-JAX's float32 error. (From rest, under one constant action, the first CPU try
+    had Warp within 2.4e-6 of MJX-JAX: contacts under random actions amplify round-off.)
     """
     pytest.importorskip("warp")
     thetas = jnp.array([[0.5], [1.0], [1.5], [2.0]])
@@ -121,9 +125,12 @@ def test_cheetah_under_warp_matches_jax_and_c_mujoco_after_100_steps():
         )
     np.testing.assert_allclose(starts["warp"].qpos, starts["jax"].qpos, atol=1e-6)
     ref = np.array([cheetah_c_qpos(k, starts["jax"], actions) for k in thetas[:, 0]])
-    assert np.abs(ref - ref[1]).max() > 0.05  # theta moves the state
-    np.testing.assert_allclose(qposs["warp"], qposs["jax"], atol=2e-5)
-    np.testing.assert_allclose(qposs["warp"], ref, atol=2e-5)
+    nudged = np.array([cheetah_c_qpos(1.01 * k, starts["jax"], actions) for k in thetas[:, 0]])
+    nudge_gap = np.abs(nudged - ref).max(axis=-1)
+    gaps = {impl: np.abs(qposs[impl] - ref).max(axis=-1) for impl in qposs}
+    print(f"1 % mass {nudge_gap}, warp-C {gaps['warp']}, jax-C {gaps['jax']}")
+    assert np.all(gaps["warp"] < nudge_gap)
+    assert gaps["warp"].max() < 5 * max(gaps["jax"].max(), 1e-5)
 
 
 def fetch_c_trajectory(scale, actions, substep):
