@@ -8,8 +8,10 @@ mass scale through :func:`amppi.envs.mjx_common.scale_mass`, spread over [0.5, 2
 (``mjx.step`` at the system's solver preset, ``--solver``, default ``fast``). The worlds
 start apart (the cheetah from gymnasium's reset noise; Fetch from its fixed start with the
 mocap 5 cm off the hand, so the weld pulls). Compile seconds (``jit(...).lower().compile()``)
-are reported apart from the median of ``--repeats`` timed calls; the table gives ms per
-batched step, and per system the ratio jax / warp (above 1: Warp is faster).
+and the first call (where Warp builds its kernels, or loads them from its on-disk cache:
+about a minute for the cheetah's on the CPU when cold) are reported apart from the median
+of ``--repeats`` timed calls; the table gives ms per batched step, and per system the
+ratio jax / warp (above 1: Warp is faster).
 
 Imports only amppi, jax, mujoco (+ mujoco-mjx, warp-lang) and the standard library, so
 it runs where only those wheels are installed. On an H100 (the sweep's batches: cheetah
@@ -39,7 +41,7 @@ from amppi.envs.mjx_common import mjx
 from benchmarks.common import machine
 
 SYSTEMS = ("half_cheetah", "fetch_reach")
-VERSIONED = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang")
+VERSIONED = ("jaxlib", "mujoco", "mujoco-mjx", "warp-lang")  # jax: in the machine line
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,7 @@ class Row:
     batch: int
     steps: int
     compile_s: float
+    first_call_s: float
     call_s: float
 
     @property
@@ -123,20 +126,24 @@ def measure(system: str, impl: str, solver: str, batch: int, steps: int, repeats
     start = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - start
-    jax.block_until_ready(compiled(*args))  # first call: Warp loads its kernels
+    start = time.perf_counter()
+    jax.block_until_ready(compiled(*args))  # Warp builds (or loads from its cache) kernels
+    first_call_s = time.perf_counter() - start
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - start)
-    return Row(system, impl, solver, batch, steps, compile_s, statistics.median(times))
+    call_s = statistics.median(times)
+    return Row(system, impl, solver, batch, steps, compile_s, first_call_s, call_s)
 
 
 def table(rows: Sequence[Row]) -> list[str]:
     """Markdown lines: one row per measurement, and per system jax / warp where both ran."""
     lines = [
-        "| system | impl | solver | batch | steps | compile s | ms / step | jax / warp |",
-        "|---|---|---|---:|---:|---:|---:|---:|",
+        "| system | impl | solver | batch | steps | compile s | first call s | ms / step "
+        "| jax / warp |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     by_key = {(r.system, r.impl): r for r in rows}
     for r in rows:
@@ -145,7 +152,7 @@ def table(rows: Sequence[Row]) -> list[str]:
             ratio = f"{by_key[(r.system, 'jax')].step_ms / r.step_ms:.3g}"
         lines.append(
             f"| {r.system} | {r.impl} | {r.solver} | {r.batch} | {r.steps} | "
-            f"{r.compile_s:.1f} | {r.step_ms:.4g} | {ratio} |"
+            f"{r.compile_s:.1f} | {r.first_call_s:.1f} | {r.step_ms:.4g} | {ratio} |"
         )
     return lines
 
