@@ -200,7 +200,12 @@ def assert_warp_matches_jax(system, config, temperature, min_spread, **options):
 
 @pytest.mark.slow
 def test_cheetah_closed_loop_returns_under_warp_match_jax():
-    """Half-Cheetah, K = 32, T = 5, 8-step episodes x 6, phi = (0.1, 0.3), psi = (1, 0.05)."""
+    """Half-Cheetah, K = 32, T = 5, 8-step episodes x 6, phi = (0.1, 0.3), psi = (1, 0.05).
+
+    Measured (CPU, float32): MJX-JAX mean return 1.9817 (episode std 1.087), Warp 1.9820;
+    the largest episode difference 0.0067 (tolerance 0.27), the means' 0.0003 (0.109).
+    About 2.5 minutes on this 2-core machine with Warp's kernels cached.
+    """
     pytest.importorskip("warp")
     config = EvalConfig(num_samples=32, horizon=5, num_episodes=6, episode_length=8)
     assert_warp_matches_jax(
