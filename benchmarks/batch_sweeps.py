@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import results, stats
+from experiments import result_rows, stats
 
 __all__ = ["Run", "first_reaching", "load", "main", "table"]
 
@@ -72,7 +72,7 @@ def _per_iteration(cell: stats.Cell, values: np.ndarray) -> np.ndarray:
 def load(folder: Path) -> list[Run]:
     """The runs of one sweep folder (``results.csv`` and ``manifest.json``)."""
     batch = int(json.loads((folder / "manifest.json").read_text())["config"].get("batch", 1))
-    rows = results.read_results(folder / "results.csv")
+    rows = result_rows.read_results(folder / "results.csv")
     elapsed: dict[tuple[str, int], list[float]] = {}
     for r in rows:
         elapsed.setdefault((r["method"], int(r["iteration"])), []).append(float(r["elapsed_s"]))

@@ -8,11 +8,11 @@ from collections.abc import Callable, Sequence
 
 import jax
 
-from experiments import machine as describe
+from experiments import host as describe
 
 
 def machine(*extra: str) -> str:
-    """One line naming what a benchmark ran on: :func:`experiments.machine.line`."""
+    """One line naming what a benchmark ran on: :func:`experiments.host.line`."""
     return describe.line(*extra)
 
 

@@ -38,12 +38,13 @@ import numpy as np  # noqa: E402
 
 from amppi.optim import make  # noqa: E402
 from amppi.optim.acquisition import GradientConfig, maximise_by_gradient  # noqa: E402
-from amppi.optim.gp import _homoscedastic_posterior, log_expected_improvement  # noqa: E402
-from amppi.optim.gp_model import (  # noqa: E402
+from amppi.optim.gp_bo import log_expected_improvement  # noqa: E402
+from amppi.optim.gp_regression import (  # noqa: E402
     KERNELS,
     LENGTHSCALE_BOUNDS,
     NOISE_VAR_BOUNDS,
     SIGNAL_VAR_BOUNDS,
+    homoscedastic_posterior,
     predict,
     standardise,
     unpack_homoscedastic,
@@ -103,7 +104,7 @@ def diagnose(
     @jax.jit
     def acquisition(state, point):
         y, mask = standardise(state.obs)
-        post = _homoscedastic_posterior(state.obs.x, y, mask, state.hyper, kernel)
+        post = homoscedastic_posterior(state.obs.x, y, mask, state.hyper, kernel)
 
         best_y = jnp.max(jnp.where(mask, y, -jnp.inf))
 

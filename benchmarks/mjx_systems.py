@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import math
 import pathlib
 import time
@@ -160,7 +159,7 @@ def mppi_seconds(task: Task, state, samples: int, horizon: int, repeats: int) ->
 
 def physics(system: str) -> tuple[mujoco.MjModel | None, int]:
     """The module's C model and physics steps per control step; ``(None, 1)`` without MJX."""
-    module = importlib.import_module(f"amppi.envs.{system}")
+    module = envs.system_module(system)
     load = getattr(module, "load_model", None)
     return (load() if load is not None else None), getattr(module, "SUBSTEPS", 1)
 

@@ -2,7 +2,7 @@
 
 ``python -m benchmarks.sharding`` (from the repository root) measures
 
-1. **MPPI rollouts sharded along K** (:func:`amppi.sharding.shard_rollouts`): one
+1. **MPPI rollouts sharded along K** (:func:`amppi.multi_device.shard_rollouts`): one
    closed-loop episode of ``--steps`` control steps on a system from
    :func:`amppi.envs.make`, on 1, 2, 4, 8, ... devices (as many as exist), with the
    total K fixed (strong scaling, ``--strong-samples``) and with K per device fixed
@@ -86,7 +86,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from amppi import envs, sharding  # noqa: E402
+from amppi import envs, multi_device  # noqa: E402
 from amppi.control import Controller  # noqa: E402
 from amppi.envs.base import Task  # noqa: E402
 from amppi.loop import EvalConfig, make_controller  # noqa: E402
@@ -137,7 +137,7 @@ def rollout_rows(task: Task, counts: list[int], args: argparse.Namespace) -> lis
             if samples % n:
                 print(f"skip {task.name} {scaling} n={n}: K={samples} does not divide", flush=True)
                 continue
-            rollouts = sharding.batch_sharding(sharding.local_mesh(n))
+            rollouts = multi_device.batch_sharding(multi_device.local_mesh(n))
             controller = make_controller(task, samples, horizon, rollout_sharding=rollouts)
             seconds, actions = time_episode(
                 closed_loop(task, controller, args.steps), key, args.repeats

@@ -2,7 +2,7 @@
 
 An executor takes ``work(group) -> timing`` (``experiments.sweep.run_group`` bound to
 a config and an output folder: it compiles and runs one group and writes its cells
-atomically) and the groups that :func:`experiments.plan.plan_groups` left to do,
+atomically) and the groups that :func:`experiments.cell_groups.plan_groups` left to do,
 and returns the timings in the order of ``groups``.
 
 - ``local`` runs every group in this process, a system's cells batched into one
@@ -32,7 +32,7 @@ import jax
 
 import amppi
 import experiments
-from experiments.plan import Group
+from experiments.cell_groups import Group
 
 __all__ = ["GROUPING", "NAMES", "run", "run_local", "run_ray"]
 

@@ -19,7 +19,6 @@ matplotlib. Encoding: imageio (GIF through Pillow; MP4 through imageio-ffmpeg).
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import os
@@ -40,9 +39,10 @@ import imageio.v3 as iio  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+from amppi import envs  # noqa: E402
 from amppi.envs import Task  # noqa: E402
 from amppi.loop import EvalConfig, Trajectory, make_trajectory  # noqa: E402
-from experiments import plan, results  # noqa: E402
+from experiments import cell_groups, result_rows  # noqa: E402
 
 __all__ = ["best_row", "frames", "main", "render_trajectory", "run_settings"]
 
@@ -78,7 +78,7 @@ def run_settings(manifest: dict, system: str) -> tuple[Task, EvalConfig]:
         num_episodes=1,
         episode_length=config.get("episode_length"),
     )
-    return plan.task(system, options), sizes
+    return cell_groups.task(system, options), sizes
 
 
 def _pendulum_frames(trajectory: Trajectory, size: int) -> Frames:
@@ -151,11 +151,11 @@ def _panda_frames(task: Task, trajectory: Trajectory, size: int) -> Frames:
     """The arm at each step, the true box (translucent red) and the target (green)."""
     import mujoco
 
-    from amppi.envs import panda_kinematics, panda_reach
+    from amppi.envs.panda import kinematics, reach
 
-    model = panda_kinematics.franka_model()
-    chain = panda_kinematics.chain_from_model(model)
-    config = panda_reach.PandaReachConfig()
+    model = kinematics.franka_model()
+    chain = kinematics.chain_from_model(model)
+    config = reach.PandaReachConfig()
     box = np.asarray(task.true_theta)
 
     def set_state(data, row):
@@ -172,8 +172,8 @@ def _panda_frames(task: Task, trajectory: Trajectory, size: int) -> Frames:
 
 
 def system_module(system: str):
-    """The module ``amppi.envs.<system>`` (its ``load_model`` builds the C model)."""
-    return importlib.import_module(f"amppi.envs.{system}")
+    """The module that defines ``system`` (its ``load_model`` builds the C model)."""
+    return envs.system_module(system)
 
 
 def frames(task: Task, trajectory: Trajectory, size: int = 320) -> Frames:
@@ -235,14 +235,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> list[Path]:
     args = parse_args(argv)
     try:
-        rows = results.read_results(args.run_dir / "results.csv")
+        rows = result_rows.read_results(args.run_dir / "results.csv")
         manifest = json.loads((args.run_dir / "manifest.json").read_text())
         systems = sorted({r["system"] for r in rows})
         system = args.system or (systems[0] if len(systems) == 1 else None)
         if system is None:
             raise ValueError(f"the run holds several systems {systems}: pass --system")
         row = best_row(rows, system, args.method)
-    except (OSError, ValueError, results.ResultsError) as error:
+    except (OSError, ValueError, result_rows.ResultsError) as error:
         sys.exit(f"render: {error}")
     task, sizes = run_settings(manifest, system)
     if args.steps is not None:

@@ -20,7 +20,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from experiments import plots, results, stats
+from experiments import plots, result_rows, stats
 
 __all__ = ["OUTPUTS", "main", "read_sweeps", "source", "write_outputs"]
 
@@ -40,7 +40,7 @@ def read_sweeps(folders: Sequence[Path]) -> tuple[list[dict], list[str]]:
         ResultsError: a results file is missing or corrupt.
     """
     paths = [folder / "results.csv" for folder in folders]
-    parts = [results.read_results(path) for path in paths]
+    parts = [result_rows.read_results(path) for path in paths]
     sources = [source(path, len(part)) for path, part in zip(paths, parts, strict=True)]
     return [row for part in parts for row in part], sources
 
@@ -57,8 +57,8 @@ def write_outputs(
     """
     table, text = plots.table2(rows), stats.report(rows, sources=sources)
     plots.figure3(rows, out_dir / "figure3.png", against=against)
-    results.write_atomic(out_dir / "table2.md", table)
-    results.write_atomic(out_dir / "stats.md", text)
+    result_rows.write_atomic(out_dir / "table2.md", table)
+    result_rows.write_atomic(out_dir / "stats.md", text)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> None:
                 "compare sweeps of other --batch, use python -m benchmarks.batch_sweeps)"
             )
         write_outputs(rows, args.out, sources, args.against)
-    except (results.ResultsError, ValueError) as error:
+    except (result_rows.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")
     print(f"{len(rows)} rows; {', '.join(OUTPUTS)} in {args.out}", file=sys.stderr)
 

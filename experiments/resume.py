@@ -18,9 +18,9 @@ from pathlib import Path
 
 from amppi import envs
 from amppi.optim import registry as optim
-from experiments import checkpoint, machine, provenance, results
-from experiments.cli import SweepConfig
-from experiments.plan import Group
+from experiments import checkpoint, host, provenance, result_rows
+from experiments.cell_groups import Group
+from experiments.sweep_config import SweepConfig
 
 __all__ = [
     "cell_record",
@@ -85,7 +85,7 @@ def recorded_settings(record: dict) -> dict:
 
 def code_record() -> dict:
     """The amppi sources' fingerprint and the checkout's git revision."""
-    return {"amppi_sha256": provenance.code_fingerprint(), "git": machine.git_revision()}
+    return {"amppi_sha256": provenance.code_fingerprint(), "git": host.git_revision()}
 
 
 def cell_record(config: SweepConfig, system: str, method: str, seed: int) -> dict:
@@ -94,8 +94,8 @@ def cell_record(config: SweepConfig, system: str, method: str, seed: int) -> dic
         "cell": {"system": system, "method": method, "seed": seed},
         "settings": settings(config, system, (method,)),
         "code": code_record(),
-        "versions": machine.versions(),
-        "device": machine.description(),
+        "versions": host.versions(),
+        "device": host.description(),
     }
 
 
@@ -111,19 +111,19 @@ def check_finished_cells(config: SweepConfig, out_dir: Path) -> None:
         for method in config.methods:
             expected = settings(config, system, (method,))
             for seed in range(config.seeds):
-                path = results.cell_path(out_dir, system, method, seed)
+                path = result_rows.cell_path(out_dir, system, method, seed)
                 if not path.exists():
                     continue
-                record = results.read_settings(path)
+                record = result_rows.read_settings(path)
                 recorded = recorded_settings(record.get("settings", {}))
                 found = provenance.differences(recorded, expected)
                 if found:
-                    raise results.ResultsError(
+                    raise result_rows.ResultsError(
                         f"{path}: computed under other settings than this run's: "
                         f"{'; '.join(found)}. Rerun with the settings it was made with, "
                         "use another --out, or delete the cell to recompute it"
                     )
-                results.read_cell(
+                result_rows.read_cell(
                     path,
                     system,
                     method,
@@ -147,7 +147,9 @@ def checkpoint_path(out_dir: Path, group: Group) -> Path:
 
 
 def _cells_finished(out_dir: Path, system: str, methods, seeds) -> bool:
-    return all(results.cell_path(out_dir, system, m, s).exists() for m in methods for s in seeds)
+    return all(
+        result_rows.cell_path(out_dir, system, m, s).exists() for m in methods for s in seeds
+    )
 
 
 def resume_from(config: SweepConfig, group: Group, out_dir: Path) -> dict | None:

@@ -15,11 +15,11 @@ refuses (naming the fields) a cell or checkpoint made under other settings
 ``figure3.png``, ``table2.md`` and ``stats.md`` are (re)written from every finished cell
 (:func:`experiments.report.write_outputs`).
 
-``--batch Q`` (beyond the paper, issue 19): after the initial design each method asks
+``--batch Q`` (beyond the paper): after the initial design each method asks
 ``Q`` candidates per iteration (:mod:`amppi.optim.batch`) and all ``methods x Q`` are
 evaluated in one batched call. ``--iterations`` and ``--chunk-iterations`` count
 iterations; a cell has one row per evaluation, each with its ``iteration`` and
-``batch_index`` (:mod:`experiments.results`), and the settings record holds ``batch``,
+``batch_index`` (:mod:`experiments.result_rows`), and the settings record holds ``batch``,
 so a cell or checkpoint of another ``--batch`` is refused naming it.
 
 Every method of a seed starts from the same initial design (``--num-initial`` points,
@@ -29,9 +29,9 @@ the first iterations of Figure 3 coincide across methods.
 Example: ``python -m experiments.sweep --systems pendulum --methods random,bore-mlp``.
 
 This module runs and checkpoints the groups; what is left to do and how it is grouped
-is :mod:`experiments.plan`, what may be resumed :mod:`experiments.resume`, the settings
-and the command line :mod:`experiments.cli`, what the run ran on
-:mod:`experiments.machine`, and the figure and tables :mod:`experiments.report`.
+is :mod:`experiments.cell_groups`, what may be resumed :mod:`experiments.resume`, the settings
+and the command line :mod:`experiments.sweep_arguments`, what the run ran on
+:mod:`experiments.host`, and the figure and tables :mod:`experiments.report`.
 
 Executors (``--executor``, see :mod:`experiments.executors`): ``local`` (default) runs
 the groups here, one after another, each sharded over this host's devices (the seeds
@@ -62,22 +62,23 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from amppi import sharding  # noqa: E402
+from amppi import multi_device  # noqa: E402
 from amppi.loop import RunResult, make_chunked_run  # noqa: E402
 from amppi.optim import registry as optim  # noqa: E402
 from experiments import (  # noqa: E402
+    cell_groups,
     checkpoint,
     executors,
-    machine,
-    plan,
+    host,
     report,
-    results,
+    result_rows,
     resume,
     watchdog,
 )
-from experiments.cli import EXIT_TIME_BUDGET, SweepConfig, parse_args  # noqa: E402
-from experiments.plan import Group, plan_groups  # noqa: E402
+from experiments.cell_groups import Group, plan_groups  # noqa: E402
 from experiments.resume import settings  # noqa: E402
+from experiments.sweep_arguments import parse_args  # noqa: E402
+from experiments.sweep_config import EXIT_TIME_BUDGET, SweepConfig  # noqa: E402
 
 __all__ = [
     "EXIT_TIME_BUDGET",
@@ -244,13 +245,13 @@ def _write_cells(
     """Write the group's cells out of the run's ``(seeds, methods, evaluations, ...)``
     history, ``elapsed`` ``(iterations,)``."""
     task = config.task(group.system)
-    index = results.row_index(config.iterations, config.design_size(), config.batch)
+    index = result_rows.row_index(config.iterations, config.design_size(), config.batch)
     for m, method in enumerate(methods):
         for s, seed in enumerate(seeds):
             if (method, seed) in group.cells:
                 rows = _cell_rows(task, group.system, method, seed, history, m, s, elapsed, index)
-                results.write_cell(
-                    results.cell_path(out_dir, group.system, method, seed),
+                result_rows.write_cell(
+                    result_rows.cell_path(out_dir, group.system, method, seed),
                     rows,
                     resume.cell_record(config, group.system, method, seed),
                 )
@@ -265,7 +266,7 @@ def _start(chunks, mesh, keys, count: int, progress: _Progress, save: Callable) 
         ``(carry, host history, elapsed seconds per iteration, compile seconds)``.
     """
     start = time.perf_counter()
-    init = jax.jit(sharding.sharded_vmap(chunks.init, mesh)).lower(keys).compile()
+    init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(keys).compile()
     compile_s = time.perf_counter() - start
     progress.restart(0.0)
     carry, design = init(keys)
@@ -312,9 +313,9 @@ def run_group(
     label = f"{group.system} ({len(methods)} methods x {len(seeds)} seeds{batch})"
     progress = _Progress(config.iterations, label, config.progress)
     chunks = _chunked_run(config, group.system, methods, progress)
-    mesh = sharding.local_mesh()
+    mesh = multi_device.local_mesh()
     seed_keys = jnp.stack([jax.random.key(s) for s in seeds])
-    keys = sharding.shard_batch(seed_keys, mesh)
+    keys = multi_device.shard_batch(seed_keys, mesh)
     record = {
         "settings": resume.settings(config, group.system, methods),
         "methods": list(methods),
@@ -337,14 +338,14 @@ def run_group(
     else:
         template, _ = jax.eval_shape(jax.vmap(chunks.init), seed_keys)
         host_carry, history, elapsed, _ = checkpoint.load(path, template)
-        carry = sharding.shard_batch(host_carry, mesh)
+        carry = multi_device.shard_batch(host_carry, mesh)
         compile_s = 0.0
         resumed_at = float(elapsed[-1]) if len(elapsed) else 0.0
     pause = time.perf_counter()
     done = len(elapsed)
     sizes = _chunk_sizes(config.iterations - done, config.chunk_iterations)
     compiled = {
-        n: jax.jit(sharding.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
+        n: jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
         .lower(carry)
         .compile()
         for n in sorted(set(sizes))
@@ -402,11 +403,11 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
     budget = _Budget(config.time_budget)
     out_dir = Path(config.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results.remove_stale_temporaries(out_dir)
+    result_rows.remove_stale_temporaries(out_dir)
     manifest_path = out_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
     timings = manifest.get("timings", {})
-    cells = plan.cells(config)
+    cells = cell_groups.cells(config)
     resume.check_finished_cells(config, out_dir)  # before spending compute
     groups = plan_groups(config, out_dir, executors.GROUPING[config.executor])
     # tqdm bars in Ray workers would interleave in the driver's log: it shows one bar of cells
@@ -422,19 +423,19 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
     )
     for timing in executors.run(config.executor, work, groups, config.address, config.progress):
         timings.setdefault(timing["system"], []).append(timing)
-    rows = results.merge_cells(
+    rows = result_rows.merge_cells(
         out_dir, cells, config.iterations, config.design_size(), config.batch
     )
     manifest = {
         "config": asdict(config),
-        "versions": machine.versions(),
-        "device": machine.description(),
-        "git_revision": machine.git_revision(),
+        "versions": host.versions(),
+        "device": host.description(),
+        "git_revision": host.git_revision(),
         "code": resume.code_record(),
         "xla_flags": os.environ.get("XLA_FLAGS"),
         "timings": timings,
     }
-    results.write_atomic(manifest_path, json.dumps(manifest, indent=2, default=str) + "\n")
+    result_rows.write_atomic(manifest_path, json.dumps(manifest, indent=2, default=str) + "\n")
     results_csv = out_dir / "results.csv"
     report.write_outputs(rows, out_dir, [report.source(results_csv, len(rows))])
     return rows
@@ -451,7 +452,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     try:
         run_sweep(config, on_stall=functools.partial(watchdog.restart_sweep, argv))
-    except results.ResultsError as error:
+    except result_rows.ResultsError as error:
         sys.exit(f"error: {error}")
     except TimeBudgetReached as stop:
         print(

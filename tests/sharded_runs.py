@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from amppi import envs, sharding
+from amppi import envs, multi_device
 from amppi.control import MPPIConfig, MPPIParams, mppi
 from amppi.distributions import GammaParams
 from amppi.loop import EvalConfig, make_run
@@ -35,8 +35,8 @@ def seed_runs(task) -> dict:
     run = make_run(task, optimisers, [0], ITERATIONS, evaluation)
     keys = jnp.stack([jax.random.key(s) for s in range(SEEDS)])
     single = jax.jit(jax.vmap(run))(keys)
-    mesh = sharding.local_mesh()
-    sharded = jax.jit(sharding.sharded_vmap(run, mesh))(sharding.shard_batch(keys, mesh))
+    mesh = multi_device.local_mesh()
+    sharded = jax.jit(multi_device.sharded_vmap(run, mesh))(multi_device.shard_batch(keys, mesh))
     return {
         "seeds_single_g": single.g,
         "seeds_single_x": single.x,
@@ -68,10 +68,10 @@ def rollout_runs(task) -> dict:
     config = MPPIConfig(NUM_SAMPLES, 10, task.action_low, task.action_high)
     key = jax.random.key(0)
     single_actions, single_costs = jax.jit(lambda k: episode(config, k))(key)
-    sharded_config = sharding.shard_rollouts(config)
+    sharded_config = multi_device.shard_rollouts(config)
     sharded_actions, sharded_costs = jax.jit(lambda k: episode(sharded_config, k))(key)
     try:
-        sharding.shard_rollouts(MPPIConfig(30, 10, task.action_low, task.action_high))
+        multi_device.shard_rollouts(MPPIConfig(30, 10, task.action_low, task.action_high))
         indivisible = ""
     except ValueError as error:
         indivisible = str(error)

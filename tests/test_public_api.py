@@ -106,7 +106,7 @@ DOCTESTS = [
     ("amppi.envs", "make"),
     ("amppi.envs.base", "Env"),
     ("amppi.envs.base", "Task"),
-    ("amppi.tuning.tasks", "as_task"),
+    ("amppi.tuning.user_task", "as_task"),
 ]
 # ``>>>`` examples that compile small programs (about a second each on 2 cores).
 SLOW_DOCTESTS = [

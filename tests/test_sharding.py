@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from amppi import sharding, xla_flags
+from amppi import multi_device, xla_flags
 from amppi.control import MPPIConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -51,7 +51,7 @@ def test_seed_batch_is_split_over_devices_and_matches_one_device(runs):
 
 def test_rollouts_are_split_over_devices_and_match_one_device(runs):
     assert runs["rollouts_cost_devices"] == 4
-    assert runs["rollouts_cost_spec"].tolist() == ["None", sharding.AXIS]  # (steps, K)
+    assert runs["rollouts_cost_spec"].tolist() == ["None", multi_device.AXIS]  # (steps, K)
     # only the order of the sums over K differs (all-reduce across devices): float32
     # round-off, through 10 closed-loop steps
     np.testing.assert_allclose(
@@ -67,10 +67,10 @@ def test_rollouts_are_split_over_devices_and_match_one_device(runs):
 
 def test_mesh_and_config_validate_their_arguments():
     with pytest.raises(ValueError, match="num_devices must be an int in 1.."):
-        sharding.local_mesh(len(jax.local_devices()) + 1)
+        multi_device.local_mesh(len(jax.local_devices()) + 1)
     with pytest.raises(ValueError, match="rollout_sharding must be a jax.sharding.Sharding"):
         MPPIConfig(8, 4, (-1.0,), (1.0,), rollout_sharding="devices")
-    mesh = sharding.local_mesh()
-    assert sharding.shard_rollouts(MPPIConfig(8, 4, (-1.0,), (1.0,)), mesh).rollout_sharding == (
-        sharding.batch_sharding(mesh)
-    )
+    mesh = multi_device.local_mesh()
+    assert multi_device.shard_rollouts(
+        MPPIConfig(8, 4, (-1.0,), (1.0,)), mesh
+    ).rollout_sharding == (multi_device.batch_sharding(mesh))

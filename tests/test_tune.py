@@ -172,7 +172,7 @@ def test_the_traced_space_decodes_as_the_task_does(system):
     """tune compiles against a task whose ranges are arrays; its decoding must stay
     Box.decode's (log scales, clipping, the Panda's fixed noise std)."""
     from amppi import envs
-    from amppi.tuning import tasks as tuning
+    from amppi.tuning import user_task as tuning
 
     task = envs.make(system)
     x = jax.random.uniform(jax.random.key(0), (7, task.space.ndim), minval=-0.1, maxval=1.1)

@@ -66,7 +66,7 @@ class MPPIConfig:
         horizon: T, steps per rollout.
         action_low, action_high: ``(A,)`` action bounds, ``low <= high``.
         rollout_sharding: optional sharding of the ``(K, ...)`` rollout arrays
-            (noise, theta, costs) along K, e.g. :func:`amppi.sharding.shard_rollouts`;
+            (noise, theta, costs) along K, e.g. :func:`amppi.multi_device.shard_rollouts`;
             the Eq. (2) normalisation then reduces across devices. ``None``: no
             constraint (one device, or whatever the caller's jit decides).
         theta_sampler: how each rollout's theta is drawn from ``Gamma(psi)``

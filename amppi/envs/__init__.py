@@ -7,14 +7,14 @@ from types import ModuleType
 
 from amppi.envs.base import Env, Task
 
-__all__ = ["MJX_SYSTEMS", "NAMES", "Env", "Task", "make", "solver_settings"]
+__all__ = ["MJX_SYSTEMS", "NAMES", "Env", "Task", "make", "solver_settings", "system_module"]
 
 # name -> module under amppi.envs that defines ``make_task(**overrides) -> Task``
 _MODULES = {
     "pendulum": "pendulum",
     "half_cheetah": "half_cheetah",
     "fetch_reach": "fetch_reach",
-    "panda_reach": "panda_reach",
+    "panda_reach": "panda",
 }
 #: The systems :func:`make` builds, by name (the pendulum needs no MuJoCo).
 NAMES = tuple(_MODULES)
@@ -22,7 +22,10 @@ NAMES = tuple(_MODULES)
 MJX_SYSTEMS = ("half_cheetah", "fetch_reach")
 
 
-def _module(name: str) -> ModuleType:
+def system_module(name: str) -> ModuleType:
+    """The module (or package) under ``amppi.envs`` that defines system ``name``: its
+    ``make_task(**overrides) -> Task`` and, for a MuJoCo system, ``load_model`` and
+    ``SUBSTEPS``."""
     if name not in _MODULES:
         raise ValueError(f"unknown system {name!r}; valid names: {', '.join(NAMES)}")
     return importlib.import_module(f"amppi.envs.{_MODULES[name]}")
@@ -48,7 +51,7 @@ def make(name: str, solver: object = None, **overrides) -> Task:
         >>> task.theta_names, task.true_theta, task.space.ndim  # theta (P,) = (l,)
         (('length',), (1.0,), 4)
     """
-    module = _module(name)
+    module = system_module(name)
     if solver is None:
         return module.make_task(**overrides)
     if name not in MJX_SYSTEMS:
@@ -64,7 +67,7 @@ def solver_settings(name: str, solver: object = None) -> dict | None:
     For manifests: ``{"preset", "solver", "iterations", "ls_iterations", "tolerance"}``,
     or ``None`` for a system without MJX (which accepts only ``solver=None``).
     """
-    module = _module(name)
+    module = system_module(name)
     if name not in MJX_SYSTEMS:
         if solver is not None:
             raise ValueError(f"system {name!r} has no MJX solver")

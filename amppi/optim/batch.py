@@ -1,4 +1,4 @@
-"""q candidates per ask, to be evaluated in one batched call (beyond the paper: issue 19).
+"""q candidates per ask, to be evaluated in one batched call (beyond the paper).
 
 Algorithm 3 asks one candidate per iteration, but on a GPU an iteration's cost is set by
 the episodes' sequential depth, not by how many run side by side, so ``q`` candidates cost

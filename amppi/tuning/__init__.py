@@ -61,7 +61,7 @@ from amppi.tuning.result import (
     best_point,
     row_iterations,
 )
-from amppi.tuning.tasks import (
+from amppi.tuning.user_task import (
     _DEFAULT_NUM_INITIAL,
     _static_part,
     _TracedTask,

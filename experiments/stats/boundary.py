@@ -77,7 +77,7 @@ def boundary_shares(
     """Per (system, method), the share of asks within ``tolerance`` of each bound.
 
     Args:
-        rows: results rows (:func:`experiments.results.read_results`), ``x`` in
+        rows: results rows (:func:`experiments.result_rows.read_results`), ``x`` in
             ``[0, 1]^d``.
         first_ask: the first iteration a method chose its point (the initial design's
             size); earlier rows are the design every method shares, left out.

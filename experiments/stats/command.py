@@ -32,7 +32,7 @@ def _initial_design_size(folder: Path) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from experiments import results
+    from experiments import result_rows
 
     parser = argparse.ArgumentParser(prog="python -m experiments.stats", description=DESCRIPTION)
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders with results.csv")
@@ -47,13 +47,13 @@ def main(argv: list[str] | None = None) -> None:
         for folder in args.sweeps:
             designs.add(_initial_design_size(folder))
             path = folder / "results.csv"
-            part = results.read_results(path)
+            part = result_rows.read_results(path)
             digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
             sources.append(f"`{path}` ({len(part)} rows, sha256 {digest})")
             rows.extend(part)
         first_ask = max(designs - {None}, default=None)
         text = report(rows, sources, args.resamples, args.seed, args.level, args.alpha, first_ask)
-    except (results.ResultsError, ValueError) as error:
+    except (result_rows.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")
-    results.write_atomic(args.out, text)
+    result_rows.write_atomic(args.out, text)
     print(f"{len(rows)} rows; statistics in {args.out}", file=sys.stderr)

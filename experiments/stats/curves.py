@@ -99,7 +99,7 @@ def _expected_index(keys: set[tuple[int, int]]) -> list[tuple[int, int]]:
 
 
 def seed_curves(rows: Iterable[dict]) -> dict[tuple[str, str], Cell]:
-    """Group results rows (:func:`experiments.results.read_results`) into cells.
+    """Group results rows (:func:`experiments.result_rows.read_results`) into cells.
 
     A row is one evaluation, ``(iteration, batch_index)`` (``batch_index`` 0 where
     absent: one per iteration).

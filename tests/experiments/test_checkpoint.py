@@ -12,7 +12,7 @@ import jax
 import numpy as np
 import pytest
 
-from experiments import checkpoint, results
+from experiments import checkpoint, result_rows
 from experiments.sweep import SweepConfig, TimeBudgetReached, run_sweep, settings
 from tests.experiments.test_sweep import TINY, without_time
 
@@ -78,7 +78,7 @@ def test_a_batched_sweep_writes_a_row_per_evaluation(tmp_path):
         ]  # fmt: skip
         assert cell[1]["elapsed_s"] == cell[2]["elapsed_s"] < cell[3]["elapsed_s"]
         assert cell[1]["x"] != cell[2]["x"]  # two candidates, not one twice
-    assert results.read_results(tmp_path / "results.csv") == rows
+    assert result_rows.read_results(tmp_path / "results.csv") == rows
     assert "(q = 2)" in (tmp_path / "stats.md").read_text()
 
 
@@ -127,12 +127,12 @@ def test_a_finished_cell_under_other_settings_is_refused_naming_the_field(tmp_pa
         (dict(horizon=4), r"evaluation\.horizon: 10 there, 4 now"),
         (dict(batch=3), r"seed0.csv: computed under other settings .*batch: 1 there, 3 now"),
     ]:
-        with pytest.raises(results.ResultsError, match=message):
+        with pytest.raises(result_rows.ResultsError, match=message):
             run_sweep(SweepConfig(**{**TINY, **changes}, out=str(tmp_path)))
     assert (tmp_path / "manifest.json").read_text() == manifest  # not rewritten
-    record = results.cell_path(tmp_path, "pendulum", "random", 0).with_suffix(".json")
+    record = result_rows.cell_path(tmp_path, "pendulum", "random", 0).with_suffix(".json")
     record.unlink()
-    with pytest.raises(results.ResultsError, match="seed0.csv: no settings record"):
+    with pytest.raises(result_rows.ResultsError, match="seed0.csv: no settings record"):
         run_sweep(SweepConfig(**TINY, out=str(tmp_path)))
 
 

@@ -15,8 +15,8 @@ ray = pytest.importorskip("ray")
 # ray.init starts its processes by fork + exec, which JAX's at-fork hook warns about
 pytestmark = pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
 
-from experiments import executors, results  # noqa: E402
-from experiments.plan import plan_groups  # noqa: E402
+from experiments import executors, result_rows  # noqa: E402
+from experiments.cell_groups import plan_groups  # noqa: E402
 from experiments.sweep import SweepConfig, run_group, run_sweep  # noqa: E402
 from tests.experiments.test_sweep import TINY, without_time  # noqa: E402
 
@@ -38,7 +38,7 @@ def test_ray_executor_writes_the_rows_of_the_local_one(local_rows, tmp_path):
     assert without_time(run_sweep(config)) == without_time(local_rows)
     assert not ray.is_initialized()  # the instance it started is shut down
     for seed in (0, 1):
-        assert results.cell_path(tmp_path, "pendulum", "random", seed).exists()
+        assert result_rows.cell_path(tmp_path, "pendulum", "random", seed).exists()
 
 
 @pytest.mark.slow  # minutes of MJX or Ray start-up on 2 cores: pytest -m slow
@@ -58,5 +58,5 @@ def test_a_killed_worker_s_cell_is_retried(local_rows, tmp_path):
     assert marker.exists()
     assert [(t["system"], t["seeds"]) for t in timings] == [("pendulum", [0]), ("pendulum", [1])]
     cells = [("pendulum", "random", seed) for seed in (0, 1)]
-    rows = results.merge_cells(tmp_path, cells, config.iterations)
+    rows = result_rows.merge_cells(tmp_path, cells, config.iterations)
     assert without_time(rows) == without_time(local_rows)

@@ -5,7 +5,7 @@ import csv
 import numpy as np
 import pytest
 
-from experiments import plots, report, results, stats
+from experiments import plots, report, result_rows, stats
 
 ITERATIONS = 4
 
@@ -99,8 +99,8 @@ def write_sweep(folder, rows):
     cells = sorted({(r["system"], r["method"], r["seed"]) for r in rows})
     for system, method, seed in cells:
         cell = [r for r in rows if (r["system"], r["method"], r["seed"]) == (system, method, seed)]
-        results.write_cell(results.cell_path(folder, system, method, seed), cell, {})
-    results.merge_cells(folder, cells, ITERATIONS)
+        result_rows.write_cell(result_rows.cell_path(folder, system, method, seed), cell, {})
+    result_rows.merge_cells(folder, cells, ITERATIONS)
 
 
 def test_report_writes_figure_table_and_stats_of_several_sweeps(tmp_path, capsys):
@@ -141,7 +141,7 @@ def test_report_names_a_cell_whose_seeds_hold_different_iterations(tmp_path):
 
 
 def test_batched_rows_plot_against_iterations_or_evaluations_and_old_files_still_read(tmp_path):
-    index = results.row_index(ITERATIONS, design=1, batch=3)  # 1 + 3 x 3 evaluations
+    index = result_rows.row_index(ITERATIONS, design=1, batch=3)  # 1 + 3 x 3 evaluations
     rows = [
         dict(r, iteration=t, batch_index=j, g=r["g"] + j)
         for r in make_rows(methods=("random",), seeds=2)
@@ -154,12 +154,12 @@ def test_batched_rows_plot_against_iterations_or_evaluations_and_old_files_still
         plots.figure3(rows, tmp_path / "x.png", against="time")
     assert "every evaluation up to and including" in plots.caption(batched=True)
 
-    cell = results.cell_path(tmp_path / "a", "pendulum", "random", 0)
-    results.write_cell(cell, [r for r in rows if r["seed"] == 0], {})
-    assert len(results.read_cell(cell, "pendulum", "random", 0, ITERATIONS, 1, 3)) == 10
-    with pytest.raises(results.ResultsError, match=r"expected 7: a design of 1, then 2 per"):
-        results.read_cell(cell, "pendulum", "random", 0, ITERATIONS, 1, 2)
-    results.merge_cells(tmp_path / "a", [("pendulum", "random", 0)], ITERATIONS, 1, 3)
+    cell = result_rows.cell_path(tmp_path / "a", "pendulum", "random", 0)
+    result_rows.write_cell(cell, [r for r in rows if r["seed"] == 0], {})
+    assert len(result_rows.read_cell(cell, "pendulum", "random", 0, ITERATIONS, 1, 3)) == 10
+    with pytest.raises(result_rows.ResultsError, match=r"expected 7: a design of 1, then 2 per"):
+        result_rows.read_cell(cell, "pendulum", "random", 0, ITERATIONS, 1, 2)
+    result_rows.merge_cells(tmp_path / "a", [("pendulum", "random", 0)], ITERATIONS, 1, 3)
     report.main([str(tmp_path / "a"), "--out", str(tmp_path / "out"), "--against", "evaluation"])
     assert (tmp_path / "out" / "figure3.png").exists()
 
@@ -173,6 +173,6 @@ def test_a_results_file_from_before_batch_index_reads_as_one_evaluation_per_iter
     with path.open("w", newline="") as f:
         csv.writer(f, lineterminator="\n").writerows(r[:drop] + r[drop + 1 :] for r in table)
     assert path.read_text().startswith("system,method,seed,iteration,g,")
-    read = results.read_results(path)
+    read = result_rows.read_results(path)
     assert [r["batch_index"] for r in read] == [0] * ITERATIONS
     assert [r["g"] for r in read] == [r["g"] for r in rows]

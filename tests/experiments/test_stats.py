@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from experiments import results, stats
+from experiments import result_rows, stats
 
 
 def _rows(cells: dict[tuple[str, str], np.ndarray]) -> list[dict]:
@@ -57,7 +57,7 @@ def test_missing_or_duplicate_rows_are_refused() -> None:
 
 def test_with_several_evaluations_per_iteration_the_curve_is_over_every_evaluation_so_far():
     # a design of one evaluation, then two per iteration: rows (0, 0), (1, 0), (1, 1), ...
-    index = results.row_index(3, design=1, batch=2)
+    index = result_rows.row_index(3, design=1, batch=2)
     g = np.array([[1.0, 2.0, 6.0, 3.0, np.nan], [0.0, 0.0, 0.0, 0.0, 4.0]])
     rows = [
         {"system": "p", "method": "a", "seed": s, "iteration": t, "batch_index": j, "g": v}
@@ -266,7 +266,7 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
     run = tmp_path / "run"
     run.mkdir()
     with (run / "results.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=results.COLUMNS, lineterminator="\n")
+        writer = csv.DictWriter(f, fieldnames=result_rows.COLUMNS, lineterminator="\n")
         writer.writeheader()
         for method, mean in (("bore-mlp", -100.0), ("gp-homo", -150.0)):
             for seed in range(3):

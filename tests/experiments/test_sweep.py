@@ -6,7 +6,7 @@ import json
 import pytest
 
 from amppi.optim import registry
-from experiments import cli, results
+from experiments import result_rows, sweep_arguments
 from experiments.sweep import SweepConfig, parse_args, run_sweep
 
 TINY = dict(
@@ -41,8 +41,8 @@ def test_tiny_sweep_writes_rows_plots_and_resumes(tmp_path):
     assert rows[0]["phi"].keys() == {"temperature", "noise_std"}
     assert rows[0]["psi"].keys() == {"length_mean", "length_std"}
 
-    cell0 = results.cell_path(tmp_path, "pendulum", "random", 0)
-    cell1 = results.cell_path(tmp_path, "pendulum", "random", 1)
+    cell0 = result_rows.cell_path(tmp_path, "pendulum", "random", 0)
+    cell1 = result_rows.cell_path(tmp_path, "pendulum", "random", 1)
     before = (cell0.stat().st_mtime_ns,)
     assert run_sweep(config) == rows  # everything finished: nothing reruns
     assert cell0.stat().st_mtime_ns == before[0]
@@ -50,15 +50,15 @@ def test_tiny_sweep_writes_rows_plots_and_resumes(tmp_path):
     cell1.unlink()  # one cell gone: only it reruns, with the same numbers
     assert without_time(run_sweep(config)) == without_time(rows)
     assert cell0.stat().st_mtime_ns == before[0]
-    assert without_time(results.read_rows(cell1)) == without_time(rows[3:])
+    assert without_time(result_rows.read_rows(cell1)) == without_time(rows[3:])
 
 
 def test_corrupt_cell_is_reported_not_dropped(tmp_path):
     config = SweepConfig(**TINY, out=str(tmp_path))
     run_sweep(config)
-    cell = results.cell_path(tmp_path, "pendulum", "random", 0)
+    cell = result_rows.cell_path(tmp_path, "pendulum", "random", 0)
     cell.write_text(cell.read_text()[:-40])
-    with pytest.raises(results.ResultsError, match="seed0.csv: truncated"):
+    with pytest.raises(result_rows.ResultsError, match="seed0.csv: truncated"):
         run_sweep(config)
 
 
@@ -108,7 +108,9 @@ def test_cli_errors_name_the_problem(argv, message, capsys):
 
 
 def test_every_config_field_has_one_flag_and_the_flags_default_to_the_config():
-    dests = [keywords.get("dest", flag[2:].replace("-", "_")) for flag, keywords in cli.FLAGS]
+    dests = [
+        keywords.get("dest", flag[2:].replace("-", "_")) for flag, keywords in sweep_arguments.FLAGS
+    ]
     assert sorted(dests) == sorted(f.name for f in dataclasses.fields(SweepConfig))
     assert parse_args([]) == SweepConfig()
     config = parse_args(

@@ -3,7 +3,7 @@
 Both maximise ``g`` over ``[0, 1]^d``. Each ask (once ``max(num_initial, 2)`` valid
 points are known; uniform points before) does:
 
-1. **fit**: the GP's hyper-parameters (:mod:`amppi.optim.gp_model`), at every ask
+1. **fit**: the GP's hyper-parameters (:mod:`amppi.optim.gp_regression`), at every ask
    (``refit="always"``) or once, at the first model ask, on the evaluations collected by
    then and kept for the rest of the run (``refit="once"``, the paper's protocol of
    fitting on pre-collected evaluations);
@@ -41,7 +41,7 @@ from amppi.optim.base import (
     valid_mask,
 )
 from amppi.optim.batch import constant_liar
-from amppi.optim.gp_model import (
+from amppi.optim.gp_regression import (
     HYPER_PRIORS,
     INPUT_WARPS,
     KERNELS,
@@ -53,11 +53,11 @@ from amppi.optim.gp_model import (
     fit_homoscedastic,
     fit_homoscedastic_extended,
     heteroscedastic_noise_var,
+    homoscedastic_posterior,
     posterior,
     predict,
     prior_mean_at,
     standardise,
-    unpack_homoscedastic,
     warp_inputs,
 )
 from amppi.optim.lbfgs import maximise_on_cube
@@ -94,12 +94,12 @@ class GPState(NamedTuple):
     Attributes:
         obs: the observation buffer, capacity = budget.
         hyper: ``(d + 2,)`` unconstrained homoscedastic hyper-parameters of the last fit
-            (:func:`~amppi.optim.gp_model.unpack_homoscedastic`), the warm start of the
+            (:func:`~amppi.optim.gp_regression.unpack_homoscedastic`), the warm start of the
             next fit.
         fitted: ``()`` whether a fit has been made (``refit="once"`` then keeps it).
         hetero: the heteroscedastic fit of ``gp-hetero`` (``None`` for ``gp-homo``).
         extra: ``(2 d + 2,)`` unconstrained input-warp and prior-mean parameters
-            (:func:`~amppi.optim.gp_model.unpack_extra`), used only with ``input_warp``
+            (:func:`~amppi.optim.gp_regression.unpack_extra`), used only with ``input_warp``
             or ``prior_mean`` set.
     """
 
@@ -315,13 +315,6 @@ def _make_gp(
     return opt._replace(ask_batch=constant_liar(opt, lambda state: state.obs))
 
 
-def _homoscedastic_posterior(
-    x: Float[Array, "n d"], y: Array, mask: Array, hyper: Array, kernel: Kernel
-) -> Posterior:
-    lengthscale, signal_var, noise_var = unpack_homoscedastic(hyper)
-    return posterior(x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var), kernel)
-
-
 def _check_fit_options(kernel: str, hyper_prior: str, fit_restarts: int, fit_steps: int) -> None:
     _check_choice("kernel", kernel, tuple(KERNELS))
     _check_choice("hyper_prior", hyper_prior, HYPER_PRIORS)
@@ -358,8 +351,8 @@ def make_gp_homo(
     uniform.
 
     Defaults: the paper's model (squared exponential, maximum marginal likelihood, UCB
-    with ``delta = 3``) and the search budgets this baseline had before issue 16, checked
-    on the synthetic benchmarks (``benchmarks/optimisers.py``); the alternatives are
+    with ``delta = 3``) and this baseline's original search budgets, checked on the
+    synthetic benchmarks (``benchmarks/optimisers.py``); the alternatives are
     measured one at a time on those benchmarks in ``benchmarks/results/optimisers/gp_search.md``,
     and a default moves only on what that file shows, never on the sweep's Figure 3.
 
@@ -374,7 +367,7 @@ def make_gp_homo(
             options no better than UCB on Branin or Hartmann6, so not a default.
         kernel: ``"se"`` (the paper's squared exponential) or ``"matern52"``.
         hyper_prior: ``"flat"`` (bounded maximum marginal likelihood) or
-            ``"informative"`` (MAP, :func:`~amppi.optim.gp_model.log_prior`).
+            ``"informative"`` (MAP, :func:`~amppi.optim.gp_regression.log_prior`).
         refit: ``"always"`` (every ask) or ``"once"`` (at the first model ask, then kept).
         fit_restarts: starts of the hyper-parameter fit.
         fit_steps: L-BFGS iterations per fit start.
@@ -387,13 +380,13 @@ def make_gp_homo(
         acq_steps: L-BFGS iterations per acquisition start.
         input_warp: ``"none"`` (the paper's) or ``"kumaraswamy"``: each input passes
             through a Kumaraswamy CDF whose concentrations are fitted with the kernel's
-            hyper-parameters (:func:`~amppi.optim.gp_model.kumaraswamy_warp`, Snoek et
+            hyper-parameters (:func:`~amppi.optim.gp_regression.kumaraswamy_warp`, Snoek et
             al. 2014's input warping). Measured on the synthetic benchmarks only
             (``gp_search.md``, fifth session, second helper): worse on Hartmann6 and
             Branin with the ``-map`` options, so not a default.
         prior_mean: ``"zero"`` (the paper's) or ``"quadratic"``: the prior mean
             ``m0 - c |x - 1/2|^2`` with ``c > 0`` and ``m0`` fitted with the kernel's
-            hyper-parameters (:func:`~amppi.optim.gp_model.prior_mean_at`; DNGO's and
+            hyper-parameters (:func:`~amppi.optim.gp_regression.prior_mean_at`; DNGO's and
             BOCK's prior against boundary over-exploration). Measured as ``input_warp``:
             with the ``-map`` options it halves the asks on the cube's faces and reaches
             Optuna GP's Hartmann6 regret (paired p 0.027), neutral on Branin (5 of 10
@@ -439,7 +432,7 @@ def make_gp_homo(
         if extended:
             y = jnp.where(mask, y - mean(x, state), 0.0)
             x = warp(x, state)
-        return _homoscedastic_posterior(x, y, mask, state.hyper, kernel_fn)
+        return homoscedastic_posterior(x, y, mask, state.hyper, kernel_fn)
 
     return _make_gp(
         dim,
@@ -483,7 +476,7 @@ def make_gp_hetero(
 ) -> Optimiser:
     """GP-BO with log-quadratic input-dependent noise and UCB (BO_hetero of Sec. 5.2).
 
-    The model is :func:`~amppi.optim.gp_model.heteroscedastic_model` (Guzman et al.
+    The model is :func:`~amppi.optim.gp_regression.heteroscedastic_model` (Guzman et al.
     2020's parametric heteroscedastic noise), fitted by MAP with numpyro SVI from the
     homoscedastic fit of :func:`make_gp_homo`; UCB uses the latent function's posterior,
     without noise. Should the MAP fit diverge, the homoscedastic posterior it started
@@ -559,7 +552,7 @@ def make_gp_hetero(
         fit = state.hetero
         noise_var = heteroscedastic_noise_var(fit.noise_coef, x)
         hetero = posterior(x, y, mask, fit.lengthscale, fit.signal_var, noise_var, kernel_fn)
-        homo = _homoscedastic_posterior(x, y, mask, state.hyper, kernel_fn)
+        homo = homoscedastic_posterior(x, y, mask, state.hyper, kernel_fn)
         finite = jnp.all(jnp.isfinite(hetero.chol)) & jnp.all(jnp.isfinite(hetero.alpha))
         return jax.tree.map(lambda a, b: jnp.where(finite, a, b), hetero, homo)
 
@@ -604,7 +597,7 @@ _MAP_DOC = """with MAP hyper-parameters, Optuna's acquisition search and a quadr
     What it changes in :func:`{base}`, whose other defaults it keeps:
 
     - ``hyper_prior = "informative"``: the hyper-parameters maximise the marginal
-      likelihood times :func:`~amppi.optim.gp_model.log_prior`'s weak priors (MAP, as
+      likelihood times :func:`~amppi.optim.gp_regression.log_prior`'s weak priors (MAP, as
       Optuna's ``GPSampler`` fits) instead of the likelihood alone (the paper's ML-II);
     - ``acq_sampler = "sobol"``, ``acq_samples = 2048``, ``acq_starts = "roulette"``: the
       UCB's L-BFGS starts are drawn from 2048 shifted Sobol points by a roulette on

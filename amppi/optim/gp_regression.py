@@ -69,6 +69,7 @@ __all__ = [
     "log_marginal_likelihood",
     "log_prior",
     "matern52_kernel",
+    "homoscedastic_posterior",
     "posterior",
     "predict",
     "prior_mean_at",
@@ -347,6 +348,25 @@ def posterior(
     chol = linalg.cholesky(cov)
     alpha = linalg.cho_solve(chol, y)
     return Posterior(x, mask, chol, alpha, lengthscale, signal_var)
+
+
+def homoscedastic_posterior(
+    x: Float[Array, "n d"],
+    y: Float[Array, " n"],
+    mask: Bool[Array, " n"],
+    hyper: Float[Array, " h"],
+    kernel: Kernel = se_kernel,
+) -> Posterior:
+    """:func:`posterior` under packed homoscedastic hyper-parameters (one noise variance).
+
+    Args:
+        x, y, mask: as :func:`posterior`'s, ``(n, d)``, ``(n,)``, ``(n,)``.
+        hyper: ``(d + 2,)`` packed ``(log l, log s^2, log sigma_n^2)``
+            (:func:`unpack_homoscedastic`).
+        kernel: one of :data:`KERNELS`' values.
+    """
+    lengthscale, signal_var, noise_var = unpack_homoscedastic(hyper)
+    return posterior(x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var), kernel)
 
 
 def log_marginal_likelihood(post: Posterior, y: Float[Array, " n"]) -> Float[Array, ""]:

@@ -2,8 +2,8 @@
 
 import pytest
 
-from experiments import plan, results
-from experiments.plan import Group, plan_groups
+from experiments import cell_groups, result_rows
+from experiments.cell_groups import Group, plan_groups
 from experiments.sweep import SweepConfig
 from tests.experiments.test_sweep import TINY
 
@@ -14,11 +14,11 @@ def config(tmp_path):
 
 
 def finish(out, system, method, seed):
-    results.write_cell(results.cell_path(out, system, method, seed), [], {})
+    result_rows.write_cell(result_rows.cell_path(out, system, method, seed), [], {})
 
 
 def test_cells_are_every_system_method_and_seed_in_results_order(config):
-    assert plan.cells(config) == [
+    assert cell_groups.cells(config) == [
         ("pendulum", method, seed) for method in ("random", "cmaes") for seed in range(3)
     ]
 
@@ -44,7 +44,7 @@ def test_groups_hold_only_the_unfinished_cells(config, tmp_path):
 
 
 def test_a_finished_sweep_plans_nothing_and_a_bad_grouping_is_named(config, tmp_path):
-    for _, method, seed in plan.cells(config):
+    for _, method, seed in cell_groups.cells(config):
         finish(tmp_path, "pendulum", method, seed)
     assert plan_groups(config, tmp_path) == []
     with pytest.raises(
@@ -54,4 +54,4 @@ def test_a_finished_sweep_plans_nothing_and_a_bad_grouping_is_named(config, tmp_
 
 
 def test_the_task_is_built_once_per_system():
-    assert plan.task("pendulum") is plan.task("pendulum")
+    assert cell_groups.task("pendulum") is cell_groups.task("pendulum")

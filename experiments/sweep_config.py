@@ -1,15 +1,13 @@
-"""The sweep's settings (:class:`SweepConfig`, validated) and its command line (:func:`parse_args`).
+"""A sweep's settings, :class:`SweepConfig`, validated when built.
 
-Every :class:`SweepConfig` field has a flag of the same name (``num_episodes`` is
-``--num-episodes``), listed once in :data:`FLAGS` with its help; the defaults are the
-dataclass's. A config that does not validate raises ``ValueError`` naming the flag and
-the value; :func:`parse_args` turns that into argparse's exit status 2.
+Every field has a command-line flag of the same name (``num_episodes`` is
+``--num-episodes``, :mod:`experiments.sweep_arguments`). A config that does not validate
+raises ``ValueError`` naming the flag and the value; validation builds every optimiser
+for every system, so a bad option fails before any compute.
 """
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,9 +15,9 @@ from amppi import envs
 from amppi.envs.base import Task
 from amppi.loop import INITIAL_DESIGNS, EvalConfig, design_size, evaluations
 from amppi.optim import registry as optim
-from experiments import executors, plan
+from experiments import cell_groups, executors
 
-__all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "FLAGS", "SweepConfig", "parse_args"]
+__all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "SweepConfig"]
 
 DEFAULT_METHODS = ("random", "bore-mlp")
 EXIT_TIME_BUDGET = 3  # the exit status of a sweep stopped by --time-budget (rerun to resume)
@@ -93,7 +91,7 @@ def _check_system_options(config: SweepConfig) -> None:
         options = config.system_options_for(system)
         if options:
             try:
-                plan.task(system, options)
+                cell_groups.task(system, options)
             except (TypeError, ValueError) as error:
                 given = " ".join(f"--system-option {system}.{k}={v!r}" for k, v in options)
                 raise ValueError(f"{system} ({given}): {error}") from None
@@ -180,10 +178,10 @@ class SweepConfig:
 
     def task(self, system: str) -> Task:
         """The system's task under its ``--system-option`` values (built once per process)."""
-        return plan.task(system, self.system_options_for(system))
+        return cell_groups.task(system, self.system_options_for(system))
 
     def system_options_for(self, system: str) -> tuple[tuple[str, object], ...]:
-        """The system's ``--system-option`` pairs, sorted: the key of :func:`plan.task`."""
+        """The system's ``--system-option`` pairs, sorted: the key of :func:`cell_groups.task`."""
         return tuple(sorted((k, v) for s, k, v in self.system_options if s == system))
 
     def method_options(self, method: str) -> dict:
@@ -196,200 +194,3 @@ class SweepConfig:
             num_episodes=self.num_episodes,
             episode_length=self.episode_length,
         )
-
-
-def _names(text: str) -> tuple[str, ...]:
-    return tuple(part.strip() for part in text.split(",") if part.strip())
-
-
-def _option(text: str) -> tuple[str, str, object]:
-    head, sep, value = text.partition("=")
-    method, dot, key = head.partition(".")
-    if not (sep and dot and method and key):
-        raise argparse.ArgumentTypeError(f"expected METHOD.KEY=VALUE, got {text!r}")
-    return method, key, optim.option_value(value)
-
-
-# (flag, argparse keywords): one row per SweepConfig field, in --help's order; a row
-# without a default takes the dataclass's
-FLAGS: tuple[tuple[str, dict], ...] = (
-    (
-        "--systems",
-        dict(
-            type=_names,
-            help=f"comma-separated systems, from: {', '.join(envs.NAMES)} (default: pendulum)",
-        ),
-    ),
-    (
-        "--methods",
-        dict(
-            type=_names,
-            help=f"comma-separated optimisers, from: {', '.join(optim.NAMES)} "
-            f"(default: {','.join(DEFAULT_METHODS)}); 'all' selects every one",
-        ),
-    ),
-    ("--seeds", dict(type=int, help="number of seeds, run as seeds 0..N-1 (default: %(default)s)")),
-    (
-        "--iterations",
-        dict(
-            type=int,
-            help="iterations per run, n in Algorithm 3, the initial design's included "
-            "(paper: 50; with --batch 1, the evaluations per method; default: %(default)s)",
-        ),
-    ),
-    (
-        "--num-episodes",
-        dict(type=int, help="episodes n_e averaged per evaluation of g (paper section 5.4: 10)"),
-    ),
-    (
-        "--num-samples",
-        dict(type=int, help="MPPI rollouts K per control step (default: Table 1's M per system)"),
-    ),
-    ("--horizon", dict(type=int, help="MPPI horizon T (default: Table 1's per system)")),
-    (
-        "--episode-length",
-        dict(type=int, help="control steps per episode (default: 200; Panda 480)"),
-    ),
-    (
-        "--out",
-        dict(help="output folder; a rerun into it skips finished cells (default: %(default)s)"),
-    ),
-    (
-        "--set",
-        dict(
-            dest="options",
-            type=_option,
-            action="append",
-            default=[],
-            metavar="METHOD.KEY=VALUE",
-            help="an optimiser option, e.g. --set bore-mlp.epochs=200 (repeatable)",
-        ),
-    ),
-    (
-        "--system-option",
-        dict(
-            dest="system_options",
-            type=_option,
-            action="append",
-            default=[],
-            metavar="SYSTEM.KEY=VALUE",
-            help="a system option, passed to amppi.envs.make: e.g. --system-option "
-            "half_cheetah.solver=default (MuJoCo's own Newton 100 / 50 instead of the chosen "
-            "fast setting) or panda_reach.cost=storm (repeatable)",
-        ),
-    ),
-    (
-        "--no-progress",
-        dict(dest="progress", action="store_false", help="do not show progress bars"),
-    ),
-    (
-        "--executor",
-        dict(
-            choices=executors.NAMES,
-            help="local: run here, sharded over this host's devices; ray: one task per cell on "
-            "a Ray cluster (default: %(default)s)",
-        ),
-    ),
-    (
-        "--stall-timeout",
-        dict(
-            type=float,
-            metavar="SECONDS",
-            help="restart the sweep (it resumes) when no iteration has finished for this long "
-            "(or 10x the longest idle wait for an iteration so far) while the process sat "
-            "idle: jaxlib's CPU runtime can hang in a long scan; 0 never restarts (default: "
-            "%(default)s)",
-        ),
-    ),
-    (
-        "--num-initial",
-        dict(
-            type=int,
-            metavar="N",
-            help="initial design: N uniform points per seed, the same for every method, "
-            "evaluated once and told to each before its first ask; 0: each method draws its "
-            "own (default: %(default)s)",
-        ),
-    ),
-    (
-        "--initial-design",
-        dict(
-            choices=INITIAL_DESIGNS,
-            help="uniform: the N points are the first N iterations; worst: of the N points only "
-            "the one with the lowest g is told, as iteration 0, so every method starts at the "
-            "same worst point (the paper's Figure 3) (default: %(default)s)",
-        ),
-    ),
-    (
-        "--batch",
-        dict(
-            type=int,
-            metavar="Q",
-            help="candidates each method asks per iteration after the initial design "
-            "(amppi.optim.batch), all methods x Q evaluated in one batched call; a cell "
-            "then has one row per evaluation, its iteration and batch_index; 1: Algorithm 3 "
-            "(default: %(default)s)",
-        ),
-    ),
-    (
-        "--chunk-iterations",
-        dict(
-            type=int,
-            metavar="N",
-            help="iterations per compiled chunk; the run's carry is checkpointed after each, so "
-            "a killed or stopped sweep resumes from its last chunk (default: %(default)s)",
-        ),
-    ),
-    (
-        "--time-budget",
-        dict(
-            type=float,
-            metavar="SECONDS",
-            help="stop cleanly after the last chunk that fits in this many seconds (estimated "
-            f"from the chunks so far), with exit status {EXIT_TIME_BUDGET}; rerun the same "
-            "command to resume",
-        ),
-    ),
-    (
-        "--address",
-        dict(
-            help="the Ray cluster for --executor ray: HOST:PORT, ray://HOST:10001, 'auto' (the "
-            "cluster this machine belongs to) or 'local' (start a private one for this run)"
-        ),
-    ),
-)
-
-
-def _defaults() -> dict:
-    """Each SweepConfig field's default, without building (and so validating) a config."""
-    return {
-        f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        for f in dataclasses.fields(SweepConfig)
-    }
-
-
-def parse_args(argv: list[str] | None = None) -> SweepConfig:
-    """Parse the command line into a validated :class:`SweepConfig` (exit 2 on bad input)."""
-    parser = argparse.ArgumentParser(
-        prog="python -m experiments.sweep",
-        description="Tune MPPI's temperature, noise and Gamma model distribution with each "
-        "optimiser on the paper's systems (Algorithm 3), and write results, Figure 3, Table 2 "
-        "and their statistics.",
-    )
-    defaults = _defaults()
-    for flag, keywords in FLAGS:
-        dest = keywords.get("dest", flag[2:].replace("-", "_"))
-        parser.add_argument(flag, **{"default": defaults[dest], **keywords})
-    args = parser.parse_args(argv)
-    if args.methods == ("all",):
-        args.methods = optim.NAMES
-    try:
-        return SweepConfig(
-            **{
-                **vars(args),
-                "options": tuple(args.options),
-                "system_options": tuple(args.system_options),
-            }
-        )
-    except ValueError as error:
-        parser.error(str(error))

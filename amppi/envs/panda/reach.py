@@ -13,7 +13,7 @@ command ``u in [-4, 4]^7`` rad/s^2, integrated semi-implicitly with ``dt = 0.02`
 
 and a joint that hits its range stops (``qd' = 0``). The 480-step episode lasts
 9.6 s; the T = 150 horizon looks 3 s ahead. The end effector and the collision
-spheres come from the JAX forward kinematics of :mod:`amppi.envs.panda_kinematics`
+spheres come from the JAX forward kinematics of :mod:`amppi.envs.panda.kinematics`
 (the gymnasium-robotics Franka, base at the origin). Why kinematic: full MJX
 dynamics costs >= 2 ms per batched step on a GPU, far too slow for
 K x T x 480 x 10 rollout steps per evaluation and for a >= 125 Hz control rate at
@@ -130,7 +130,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from amppi.envs.base import Env, Task
-from amppi.envs.panda_kinematics import (
+from amppi.envs.panda.kinematics import (
     Chain,
     Spheres,
     attached_points,

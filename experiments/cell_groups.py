@@ -1,7 +1,8 @@
 """What a sweep has left to do: its (system, method, seed) cells, grouped into compiled runs.
 
-A *cell* is one (system, method, seed): one file of rows (:func:`experiments.results.cell_path`).
-A :class:`Group` is the cells that one compiled run computes, its methods in lock-step and
+A *cell* is one (system, method, seed): one file of rows
+(:func:`experiments.result_rows.cell_path`). A :class:`Group` is the cells that one
+compiled run computes, its methods in lock-step and
 its seeds vmapped; :func:`plan_groups` groups the unfinished cells as an executor wants
 them (:data:`experiments.executors.GROUPING`).
 """
@@ -15,7 +16,7 @@ from typing import Protocol
 
 from amppi import envs
 from amppi.envs.base import Task
-from experiments import results
+from experiments import result_rows
 
 __all__ = ["GROUPINGS", "Group", "Planned", "cells", "plan_groups", "task"]
 
@@ -23,7 +24,7 @@ GROUPINGS = ("system", "method", "cell")
 
 
 class Planned(Protocol):
-    """What planning reads of a sweep's config (:class:`experiments.cli.SweepConfig`)."""
+    """What planning reads of a sweep's config (:class:`experiments.sweep_config.SweepConfig`)."""
 
     @property
     def systems(self) -> tuple[str, ...]: ...
@@ -75,7 +76,7 @@ def plan_groups(config: Planned, out_dir: Path, grouping: str = "system") -> lis
             (method, seed)
             for method in config.methods
             for seed in range(config.seeds)
-            if not results.cell_path(out_dir, system, method, seed).exists()
+            if not result_rows.cell_path(out_dir, system, method, seed).exists()
         ]
         if grouping == "cell":
             parts = [([cell], f"{system}/{cell[0]}/seed{cell[1]}") for cell in missing]

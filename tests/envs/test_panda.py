@@ -8,14 +8,14 @@ import pytest
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import make
-from amppi.envs.panda_kinematics import (
+from amppi.envs.panda.kinematics import (
     attached_points,
     attachment_matrix,
     chain_from_model,
     franka_model,
     link_poses,
 )
-from amppi.envs.panda_reach import (
+from amppi.envs.panda.reach import (
     OURS,
     STORM,
     OursCost,
