@@ -8,7 +8,7 @@ Run from the repository root::
 Every method runs ``--iterations`` rounds of ``q`` asks (``amppi.optim.batch.ask_batch``:
 independent draws for random search, TPE and CMA-ES, the constant liar for BORE and
 GP-BO), each round's ``q`` points evaluated together, as one jitted ``lax.scan`` per seed
-(``amppi.optim.synthetic.make_scan_run``). The peer ``optuna-tpe`` (the ``bench`` extra:
+(``benchmarks.synthetic.make_scan_run``). The peer ``optuna-tpe`` (the ``bench`` extra:
 Optuna 5) is Optuna's batch rule for TPE: ``TPESampler(constant_liar=True)``, ``q``
 ``study.ask()`` calls a round, then ``q`` tells (its seeds are NumPy's, so its draws are
 not ours). For each ``q`` it reports the simple regret
@@ -36,7 +36,9 @@ xla_flags.configure()
 import jax  # noqa: E402
 
 from amppi.optim import make  # noqa: E402
-from amppi.optim.synthetic import (  # noqa: E402
+from benchmarks.common import emit_table, machine  # noqa: E402
+from benchmarks.optimisers import _numpy_objective, _regret, parse_method  # noqa: E402
+from benchmarks.synthetic import (  # noqa: E402
     BRANIN,
     HARTMANN6,
     Problem,
@@ -44,8 +46,6 @@ from amppi.optim.synthetic import (  # noqa: E402
     objective,
     simple_regret,
 )
-from benchmarks.common import emit_table, machine  # noqa: E402
-from benchmarks.optimisers import _numpy_objective, _regret, parse_method  # noqa: E402
 
 PROBLEMS = {p.name: p for p in (BRANIN, HARTMANN6)}
 

@@ -50,8 +50,8 @@ from amppi.optim.gp_regression import (  # noqa: E402
     unpack_homoscedastic,
 )
 from amppi.optim.lbfgs import maximise_on_cube  # noqa: E402
-from amppi.optim.synthetic import make_scan_run, objective, simple_regret  # noqa: E402
 from benchmarks.optimisers import PROBLEMS, parse_method  # noqa: E402
+from benchmarks.synthetic import make_scan_run, objective, simple_regret  # noqa: E402
 
 # One uniform start (never the best in practice) and the returned point, 300 Adam steps.
 LOCAL = GradientConfig(num_candidates=1, num_starts=1, num_steps=300, learning_rate=0.005)

@@ -43,7 +43,8 @@ import numpy as np  # noqa: E402
 
 from amppi.optim import NAMES, get, make  # noqa: E402
 from amppi.optim.registry import option_value  # noqa: E402
-from amppi.optim.synthetic import (  # noqa: E402
+from benchmarks.common import machine  # noqa: E402
+from benchmarks.synthetic import (  # noqa: E402
     BRANIN,
     HARTMANN6,
     HETERO_BRANIN,
@@ -52,7 +53,6 @@ from amppi.optim.synthetic import (  # noqa: E402
     objective,
     simple_regret,
 )
-from benchmarks.common import machine  # noqa: E402
 
 PROBLEMS = {p.name: p for p in (BRANIN, HARTMANN6, HETERO_BRANIN)}
 NOISE = {"branin": "std 1", "hartmann6": "std 0.1", "hetero-branin": "std √10 (0.1 + x̃1)"}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from amppi.optim import NAMES
-from amppi.optim.synthetic import BRANIN, make_scan_run, objective, simple_regret
+from benchmarks.synthetic import BRANIN, make_scan_run, objective, simple_regret
 from tests.optim.conftest import factory
 
 BUDGET, SEEDS = 50, 8
