@@ -33,11 +33,14 @@ import inspect
 import math
 import numbers
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
+
+if TYPE_CHECKING:
+    from amppi.optim.pretraining import Pretraining
 
 __all__ = [
     "Observations",
@@ -73,6 +76,10 @@ class Optimiser(NamedTuple):
             the optimiser proposes ``q`` points at once (:mod:`amppi.optim.batch`;
             ``None``: ``q`` independent asks); call it through
             :func:`amppi.optim.batch.ask_batch`.
+        pretrain: optional :class:`~amppi.optim.pretraining.Pretraining`: the number of
+            pre-collected evaluations the optimiser fits on once, before its first ask,
+            and that fit (``None``: none); a loop gives them with
+            :func:`amppi.optim.pretraining.pretrain_states`.
 
     Build one by name with :func:`amppi.optim.make`, or write your own around
     :func:`observing` (``examples/own_optimiser.py``).
@@ -91,6 +98,7 @@ class Optimiser(NamedTuple):
     ask: Callable[[Array, OptState], tuple[Float[Array, " d"], OptState]]
     tell: Callable[[OptState, Float[Array, " d"], Float[Array, ""]], OptState]
     ask_batch: Callable[[Array, OptState, int], tuple[Float[Array, "q d"], OptState]] | None = None
+    pretrain: Pretraining | None = None
 
 
 class Observations(NamedTuple):

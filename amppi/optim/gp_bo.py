@@ -3,10 +3,18 @@
 Both maximise ``g`` over ``[0, 1]^d``. Each ask (once ``max(num_initial, 2)`` valid
 points are known; uniform points before) does:
 
-1. **fit**: the GP's hyper-parameters (:mod:`amppi.optim.gp_regression`), at every ask
-   (``refit="always"``) or once, at the first model ask, on the evaluations collected by
-   then and kept for the rest of the run (``refit="once"``, the paper's protocol of
-   fitting on pre-collected evaluations);
+1. **fit**: the GP's hyper-parameters (:mod:`amppi.optim.gp_regression`). The paper's
+   protocol (``hyperparameters="pretrained"``, the default of ``gp-homo`` and
+   ``gp-hetero``) fits them once, before the run, on ``pretrain_points = 400``
+   pre-collected evaluations (:mod:`amppi.optim.pretraining`), and holds them fixed:
+   Sec. 5.2, "We collected 400 data points [...] over the search spaces shown in
+   Table 1. Then, using such data, we optimise BO's hyper-parameters via maximum GP
+   marginal likelihood optimisation." The targets of the run's own data are then
+   standardised with the pre-collected data's mean and standard deviation, so that the
+   fixed signal and noise variances keep the units they were fitted in. With
+   ``hyperparameters="online"`` (the ``-map`` variants') they are fitted on the run's
+   own data, standardised by its own moments, at every ask (``refit="always"``) or once,
+   at the first model ask, and kept (``refit="once"``);
 2. **acquisition**: ``UCB(x) = mu(x) + delta sigma(x)`` with the paper's ``delta = 3`` on
    the latent function's posterior (noise excluded) in standardised units, or, as an
    option (``acquisition="logei"``), the log expected improvement over the best
@@ -49,6 +57,7 @@ from amppi.optim.gp_regression import (
     HeteroscedasticFit,
     Kernel,
     Posterior,
+    TargetScale,
     fit_heteroscedastic,
     fit_homoscedastic,
     fit_homoscedastic_extended,
@@ -58,15 +67,19 @@ from amppi.optim.gp_regression import (
     predict,
     prior_mean_at,
     standardise,
+    target_scale,
     warp_inputs,
 )
 from amppi.optim.lbfgs import maximise_on_cube
+from amppi.optim.pretraining import Pretraining
 
 __all__ = [
     "ACQUISITIONS",
     "ACQ_SAMPLERS",
     "ACQ_STARTS",
+    "HYPERPARAMETERS",
     "MAP_OPTIONS",
+    "PAPER_PRETRAIN_POINTS",
     "REFITS",
     "GPState",
     "make_gp_hetero",
@@ -78,7 +91,12 @@ __all__ = [
     "model_keys",
 ]
 
-#: ``refit`` options: fit the hyper-parameters at every ask, or once on the initial design.
+#: ``hyperparameters`` options: fitted once on pre-collected points (the paper's), or on the
+#: run's own data while it runs (``refit`` then says how often).
+HYPERPARAMETERS = ("pretrained", "online")
+#: The paper's number of pre-collected points (Sec. 5.2, "BO methods").
+PAPER_PRETRAIN_POINTS = 400
+#: ``refit`` options (``hyperparameters="online"``): at every ask, or once on the first data.
 REFITS = ("always", "once")
 #: ``acquisition`` options: the paper's UCB (delta = 3) or log expected improvement.
 ACQUISITIONS = ("ucb", "logei")
@@ -101,6 +119,10 @@ class GPState(NamedTuple):
         extra: ``(2 d + 2,)`` unconstrained input-warp and prior-mean parameters
             (:func:`~amppi.optim.gp_regression.unpack_extra`), used only with ``input_warp``
             or ``prior_mean`` set.
+        pretrained: ``()`` whether the hyper-parameters were fitted on pre-collected
+            points (``hyperparameters="pretrained"``), and are now held fixed.
+        target: the :class:`~amppi.optim.gp_regression.TargetScale` of those points, the
+            standardisation of the run's targets once ``pretrained``.
     """
 
     obs: Observations
@@ -108,6 +130,8 @@ class GPState(NamedTuple):
     fitted: Bool[Array, ""] | bool = False
     hetero: HeteroscedasticFit | None = None
     extra: Float[Array, " q"] | None = None
+    pretrained: Bool[Array, ""] | bool = False
+    target: TargetScale | None = None
 
 
 def _check_int(name: str, value: object, low: int) -> None:
@@ -199,6 +223,8 @@ def _make_gp(
     num_initial: int,
     delta: float,
     acquisition: str,
+    hyperparameters: str,
+    pretrain_points: int,
     refit: str,
     acq_sampler: str,
     acq_samples: int,
@@ -211,6 +237,8 @@ def _make_gp(
     check_sizes(dim, budget, num_initial)
     _check_float("delta", delta, strict=False)
     _check_choice("acquisition", acquisition, ACQUISITIONS)
+    _check_choice("hyperparameters", hyperparameters, HYPERPARAMETERS)
+    _check_int("pretrain_points", pretrain_points, 2)
     _check_choice("refit", refit, REFITS)
     _check_choice("acq_sampler", acq_sampler, ACQ_SAMPLERS)
     _check_choice("acq_starts", acq_starts, ACQ_STARTS)
@@ -227,8 +255,11 @@ def _make_gp(
         raise ValueError(
             f"acq_restarts must be <= acq_samples + 1 ({acq_samples + 1}), got {acq_restarts!r}"
         )
-    # A GP needs two valid points to standardise its targets.
+    # A GP needs two valid points to standardise its targets by their own moments; one,
+    # once the pre-collected points have given it fixed ones.
     min_valid = max(num_initial, 2)
+    min_valid_pretrained = max(num_initial, 1)
+    pretrained_mode = hyperparameters == "pretrained"
     if acq_sampler == "sobol":
         sobol = qmc.Sobol(dim, scramble=True, rng=np.random.default_rng(0))
         base_points = jnp.asarray(sobol.random(acq_samples), jnp.float32)
@@ -258,18 +289,39 @@ def _make_gp(
             fitted=jnp.asarray(False),
             hetero=initial_hetero,
             extra=jnp.zeros(2 * dim + 2),
+            pretrained=jnp.asarray(False),
+            target=TargetScale(jnp.zeros(()), jnp.ones(())),
+        )
+
+    def pretrain(key: Array, state: GPState, x: Array, g: Array) -> GPState:
+        """Fit on ``(n, d)`` pre-collected points and ``(n,)`` values; hold the fit."""
+        mask = jnp.isfinite(g)
+        target = target_scale(g, mask)
+        y = jnp.where(mask, (g - target.shift) / target.scale, 0.0)
+        key_fit, key_svi = jax.random.split(key)
+        fitted = model.fit(key_fit, key_svi, x, y, mask, state)
+        return fitted._replace(
+            fitted=jnp.asarray(True), pretrained=jnp.asarray(True), target=target
         )
 
     def model_ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
         key_fit, key_svi, key_raw, key_starts = model_keys(key)
-        y, mask = standardise(state.obs)
         x = state.obs.x
+        if pretrained_mode and state.target is not None:  # the pre-collected moments, if any
+            own = target_scale(state.obs.g, valid_mask(state.obs))
+            pretrained = jnp.asarray(state.pretrained)
+            scale = jax.tree.map(lambda a, b: jnp.where(pretrained, a, b), state.target, own)
+            y, mask = standardise(state.obs, scale)
+        else:
+            y, mask = standardise(state.obs)
 
         def fit() -> GPState:
             fitted = model.fit(key_fit, key_svi, x, y, mask, state)
             return fitted._replace(fitted=jnp.asarray(True))
 
-        if refit == "always":
+        if pretrained_mode:  # held fixed; never pretrained: fitted at every ask, as online
+            state = jax.lax.cond(jnp.asarray(state.pretrained), lambda: state, fit)
+        elif refit == "always":
             state = fit()
         else:
             state = jax.lax.cond(jnp.asarray(state.fitted), lambda: state, fit)
@@ -302,8 +354,11 @@ def _make_gp(
 
     def ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
         key_random, key_model = jax.random.split(key)
+        needed = min_valid
+        if pretrained_mode:
+            needed = jnp.where(state.pretrained, min_valid_pretrained, min_valid)
         return jax.lax.cond(
-            jnp.sum(valid_mask(state.obs)) >= min_valid,
+            jnp.sum(valid_mask(state.obs)) >= needed,
             lambda: model_ask(key_model, state),
             lambda: (uniform(key_random, dim), state),
         )
@@ -311,7 +366,8 @@ def _make_gp(
     def tell(state: GPState, x: Float[Array, " d"], g: Float[Array, ""]) -> GPState:
         return state._replace(obs=record(state.obs, x, g))
 
-    opt = Optimiser(init, ask, tell)  # a batch: pending points told the worst g (refitted)
+    pretraining = Pretraining(pretrain_points, pretrain) if pretrained_mode else None
+    opt = Optimiser(init, ask, tell, pretrain=pretraining)  # a batch: the constant liar
     return opt._replace(ask_batch=constant_liar(opt, lambda state: state.obs))
 
 
@@ -331,6 +387,8 @@ def make_gp_homo(
     acquisition: str = "ucb",
     kernel: str = "se",
     hyper_prior: str = "flat",
+    hyperparameters: str = "pretrained",
+    pretrain_points: int = PAPER_PRETRAIN_POINTS,
     refit: str = "always",
     fit_restarts: int = 5,
     fit_steps: int = 50,
@@ -368,7 +426,18 @@ def make_gp_homo(
         kernel: ``"se"`` (the paper's squared exponential) or ``"matern52"``.
         hyper_prior: ``"flat"`` (bounded maximum marginal likelihood) or
             ``"informative"`` (MAP, :func:`~amppi.optim.gp_regression.log_prior`).
-        refit: ``"always"`` (every ask) or ``"once"`` (at the first model ask, then kept).
+        hyperparameters: ``"pretrained"`` (the paper's: fitted once on
+            ``pretrain_points`` pre-collected evaluations given before the run through
+            ``Optimiser.pretrain``, :func:`amppi.optim.pretraining.pretrain_states`, then
+            held fixed; the GP conditions on the run's own points only, whose targets are
+            standardised with the pre-collected points' mean and std; the model is used
+            from the first valid point, ``max(num_initial, 1)``) or ``"online"`` (fitted
+            on the run's own data while it runs, as ``refit`` says). An optimiser that is
+            never given its points fits as ``"online"`` with ``refit="always"``, bit for
+            bit; its state's ``pretrained`` says which happened.
+        pretrain_points: the number of pre-collected points (the paper's 400).
+        refit: with ``hyperparameters="online"``: ``"always"`` (every ask) or
+            ``"once"`` (at the first model ask, then kept).
         fit_restarts: starts of the hyper-parameter fit.
         fit_steps: L-BFGS iterations per fit start.
         acq_sampler: ``"uniform"`` or ``"sobol"`` (shifted scrambled Sobol) points scored
@@ -443,6 +512,8 @@ def make_gp_homo(
         num_initial=num_initial,
         delta=delta,
         acquisition=acquisition,
+        hyperparameters=hyperparameters,
+        pretrain_points=pretrain_points,
         refit=refit,
         acq_sampler=acq_sampler,
         acq_samples=acq_samples,
@@ -462,6 +533,8 @@ def make_gp_hetero(
     acquisition: str = "ucb",
     kernel: str = "se",
     hyper_prior: str = "flat",
+    hyperparameters: str = "pretrained",
+    pretrain_points: int = PAPER_PRETRAIN_POINTS,
     refit: str = "always",
     fit_restarts: int = 5,
     fit_steps: int = 50,
@@ -495,7 +568,11 @@ def make_gp_hetero(
         acquisition: ``"ucb"`` (the paper's) or ``"logei"``, as for :func:`make_gp_homo`.
         kernel: ``"se"`` (the paper's) or ``"matern52"``.
         hyper_prior: ``"flat"`` or ``"informative"``, for both fits.
-        refit: ``"always"`` or ``"once"``, for both fits.
+        hyperparameters: ``"pretrained"`` (the paper's) or ``"online"``, as for
+            :func:`make_gp_homo`; pretrained, both fits (the homoscedastic one and the
+            MAP fit of the noise model) are made once on the pre-collected points.
+        pretrain_points: as for :func:`make_gp_homo` (the paper's 400).
+        refit: ``"always"`` or ``"once"``, for both fits, with ``"online"``.
         fit_restarts: starts of the homoscedastic fit that starts the MAP fit.
         fit_steps: L-BFGS iterations per start of that fit.
         svi_steps: Adam steps of the MAP fit.
@@ -568,6 +645,8 @@ def make_gp_hetero(
         num_initial=num_initial,
         delta=delta,
         acquisition=acquisition,
+        hyperparameters=hyperparameters,
+        pretrain_points=pretrain_points,
         refit=refit,
         acq_sampler=acq_sampler,
         acq_samples=acq_samples,
@@ -578,6 +657,7 @@ def make_gp_hetero(
 
 
 MAP_OPTIONS = {
+    "hyperparameters": "online",
     "hyper_prior": "informative",
     "acq_sampler": "sobol",
     "acq_samples": 2048,
@@ -596,6 +676,9 @@ _MAP_DOC = """with MAP hyper-parameters, Optuna's acquisition search and a quadr
 
     What it changes in :func:`{base}`, whose other defaults it keeps:
 
+    - ``hyperparameters = "online"``: the hyper-parameters are refitted at every ask on
+      the run's own data, with no pre-collected points (the protocol the options below
+      were measured with; the paper's fits once on 400 pre-collected points);
     - ``hyper_prior = "informative"``: the hyper-parameters maximise the marginal
       likelihood times :func:`~amppi.optim.gp_regression.log_prior`'s weak priors (MAP, as
       Optuna's ``GPSampler`` fits) instead of the likelihood alone (the paper's ML-II);

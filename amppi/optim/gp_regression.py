@@ -60,6 +60,7 @@ __all__ = [
     "HeteroscedasticFit",
     "Kernel",
     "Posterior",
+    "TargetScale",
     "fit_heteroscedastic",
     "fit_homoscedastic",
     "fit_homoscedastic_extended",
@@ -75,6 +76,7 @@ __all__ = [
     "prior_mean_at",
     "se_kernel",
     "standardise",
+    "target_scale",
     "unpack_extra",
     "unpack_homoscedastic",
     "warp_inputs",
@@ -294,20 +296,48 @@ def log_prior(
     )
 
 
-def standardise(obs: Observations) -> tuple[Float[Array, " n"], Bool[Array, " n"]]:
-    """Targets standardised to zero mean and unit variance over the valid rows.
+class TargetScale(NamedTuple):
+    """The affine map from objective values to the GP's targets, ``y = (g - shift) / scale``.
+
+    Attributes:
+        shift: ``()`` the mean of the valid ``g`` it was computed from.
+        scale: ``()`` their standard deviation (one for a constant target).
+    """
+
+    shift: Float[Array, ""]
+    scale: Float[Array, ""]
+
+
+def target_scale(g: Float[Array, " n"], mask: Bool[Array, " n"]) -> TargetScale:
+    """The mean and standard deviation of ``g`` over the ``(n,)`` valid rows ``mask``.
+
+    A constant (or empty) target keeps unit scale.
+    """
+    count = jnp.maximum(jnp.sum(mask), 1)
+    g = jnp.where(mask, g, 0.0)
+    mean = jnp.sum(g) / count
+    std = jnp.sqrt(jnp.sum(jnp.where(mask, (g - mean) ** 2, 0.0)) / count)
+    return TargetScale(mean, jnp.where(std > 1e-12, std, 1.0))
+
+
+def standardise(
+    obs: Observations, scale: TargetScale | None = None
+) -> tuple[Float[Array, " n"], Bool[Array, " n"]]:
+    """Targets ``(g - shift) / scale`` over the valid rows of ``obs``.
+
+    Args:
+        obs: the observation buffer.
+        scale: the map to apply; ``None``: the buffer's own :func:`target_scale` (zero
+            mean and unit variance over its valid rows).
 
     Returns:
         ``(y, mask)``: ``(n,)`` standardised targets (zero on invalid rows) and ``(n,)``
-        the valid mask. A constant target keeps unit scale.
+        the valid mask.
     """
     mask = valid_mask(obs)
-    count = jnp.maximum(jnp.sum(mask), 1)
-    g = jnp.where(mask, obs.g, 0.0)
-    mean = jnp.sum(g) / count
-    std = jnp.sqrt(jnp.sum(jnp.where(mask, (g - mean) ** 2, 0.0)) / count)
-    std = jnp.where(std > 1e-12, std, 1.0)
-    return jnp.where(mask, (g - mean) / std, 0.0), mask
+    if scale is None:
+        scale = target_scale(obs.g, mask)
+    return jnp.where(mask, (obs.g - scale.shift) / scale.scale, 0.0), mask
 
 
 def _covariance(

@@ -190,7 +190,9 @@ def test_log_expected_improvement_matches_its_closed_form_far_below_the_best():
 
 @pytest.fixture(scope="module")
 def homo_ask():
-    opt = gp_bo.make_gp_homo(1, CAPACITY, num_initial=3, kernel="se", refit="once", **SMALL)
+    opt = gp_bo.make_gp_homo(
+        1, CAPACITY, num_initial=3, kernel="se", hyperparameters="online", refit="once", **SMALL
+    )
     return jax.jit(opt.ask)
 
 
