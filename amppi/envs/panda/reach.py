@@ -143,8 +143,11 @@ from amppi.envs.panda.kinematics import (
 
 __all__ = [
     "COSTS",
+    "BoxRanges",
     "NUM_JOINTS",
     "OURS",
+    "RANGES",
+    "TRUE_BOX",
     "STORM",
     "OursCost",
     "PandaReach",
@@ -156,6 +159,7 @@ __all__ = [
     "make_reach",
     "make_task",
     "panda_cost",
+    "panda_ranges",
     "storm_remaining_times",
 ]
 
@@ -571,19 +575,94 @@ def make_env(config: PandaReachConfig = PandaReachConfig()) -> Env:
     return make_reach(config).env
 
 
-def make_task(cost: str | OursCost | StormCost = "ours", **overrides) -> Task:
+class BoxRanges(NamedTuple):
+    """The search ranges of the Gamma belief about the box size, ``psi``.
+
+    Attributes:
+        mean: ``(3,)`` ranges of the believed box's mean edge lengths ``(x, y, z)``, metres.
+        std: ``(3,)`` ranges of their standard deviations, metres.
+    """
+
+    mean: tuple[tuple[float, float], ...]
+    std: tuple[tuple[float, float], ...]
+
+
+#: The true box size ``(x, y, z)``, metres (paper section 5.1).
+TRUE_BOX = (0.3, 0.1, 0.6)
+
+#: The ``ranges=`` names :func:`panda_ranges` resolves.
+#:
+#: ``"paper"`` (the default): Table 1's, every mean in ``[true, true + 0.02]``. Any point
+#: of it puts the believed box within 2 cm of the true one, above it, so tuning psi moves
+#: g little (about 80 against an evaluation std of about 250 at Table 1's settings).
+#:
+#: ``"wide"`` (beyond the paper): every mean in ``[0.5, 2] x`` its true dimension,
+#: ``x in [0.15, 0.6]``, ``y in [0.05, 0.2]``, ``z in [0.3, 1.2]``, chosen from the
+#: scene's geometry so that both ends of each range are wrong in a way that costs. The
+#: box is centred at ``(0.45, 0, 0.3)``, so a believed height ``z`` puts its top at
+#: ``0.3 + z / 2``: at ``0.5 x`` that is 0.45 m, the start's hand height and below the
+#: 0.52 m at which the straight start-target line crosses the true wall, so the plan
+#: goes straight through the true box (a collision); at ``2 x`` it is 0.9 m, 0.3 m above
+#: the target, a long climb and descent (a detour, or an arm that stays on the start
+#: side). A believed width ``y`` at ``0.5 x`` moves each face 2.5 cm inwards, more than
+#: the 1 cm collision margin of ``"ours"``, so a hand that clears the believed box can
+#: graze the true one; at ``2 x`` the faces stand at ``y = +-0.1``, the hand must stay
+#: high over twice the wall's thickness and the target (``y = 0.3``) lies 0.2 m from the
+#: believed face. The length ``x`` matters least (the hand crosses near the box's
+#: middle, ``x = 0.45``), and its range is scaled the same way, so a tuner must also
+#: learn that it matters little. The factors are symmetric in log scale (half / twice),
+#: so the true box lies at the same place of each range, a third of the way up; it is
+#: not a bound. The std ranges stay Table 1's (5 to 17 % of each true dimension at
+#: most): the setting changes where the belief is, not how unsure it may be, and a
+#: Gamma with the smallest mean (0.05) and the largest std of its range (0.01) is still
+#: unimodal (shape 25).
+RANGES: dict[str, BoxRanges] = {
+    "paper": BoxRanges(
+        mean=((0.3, 0.32), (0.1, 0.12), (0.6, 0.62)),
+        std=((0.001, 0.05), (0.001, 0.01), (0.001, 0.03)),
+    ),
+    "wide": BoxRanges(
+        mean=tuple((0.5 * t, 2.0 * t) for t in TRUE_BOX),
+        std=((0.001, 0.05), (0.001, 0.01), (0.001, 0.03)),
+    ),
+}
+
+
+def panda_ranges(ranges: str | BoxRanges) -> BoxRanges:
+    """Resolve a ranges option: a name of :data:`RANGES` or a :class:`BoxRanges` itself.
+
+    Raises:
+        ValueError: for an unknown name or another type, naming the value and the valid
+            names.
+    """
+    if isinstance(ranges, BoxRanges):
+        return ranges
+    if isinstance(ranges, str) and ranges in RANGES:
+        return RANGES[ranges]
+    raise ValueError(f"unknown Panda ranges {ranges!r}; valid names: {', '.join(RANGES)}")
+
+
+def make_task(
+    cost: str | OursCost | StormCost = "ours", ranges: str | BoxRanges = "paper", **overrides
+) -> Task:
     """Panda with Table 1's settings: T = 150, K = 20, n_e = 10, 480 steps, sigma_eps fixed.
 
     Args:
         cost: the cost, a name of :data:`COSTS` (``"ours"``, ``"storm"``) or a cost
             dataclass (see the module docstring); ``envs.make("panda_reach", cost=...)``
             passes it here.
+        ranges: the search ranges of psi, the belief about the box, a name of
+            :data:`RANGES` (``"paper"``: Table 1's; ``"wide"``: means over ``[0.5, 2] x``
+            each true dimension, beyond the paper) or a :class:`BoxRanges`;
+            ``envs.make("panda_reach", ranges=...)`` and ``--system-option
+            panda_reach.ranges=wide`` pass it here.
         overrides: :class:`Task` fields to replace.
 
     Raises:
-        ValueError: for an unknown cost name.
+        ValueError: for an unknown cost or ranges name.
     """
     config = PandaReachConfig(cost=panda_cost(cost))
+    box_ranges = panda_ranges(ranges)
     accel = config.max_joint_accel
     task = Task(
         name="panda_reach",
@@ -591,11 +670,11 @@ def make_task(cost: str | OursCost | StormCost = "ours", **overrides) -> Task:
         action_low=(-accel,) * NUM_JOINTS,
         action_high=(accel,) * NUM_JOINTS,
         theta_names=("box_x", "box_y", "box_z"),
-        true_theta=(0.3, 0.1, 0.6),
+        true_theta=TRUE_BOX,
         temperature_range=(0.01, 2.0),
         noise_std_range=None,
-        theta_mean_ranges=((0.3, 0.32), (0.1, 0.12), (0.6, 0.62)),
-        theta_std_ranges=((0.001, 0.05), (0.001, 0.01), (0.001, 0.03)),
+        theta_mean_ranges=box_ranges.mean,
+        theta_std_ranges=box_ranges.std,
         horizon=150,
         num_samples=20,
         num_episodes=10,
