@@ -17,7 +17,10 @@ from amppi.envs.panda.kinematics import (
 )
 from amppi.envs.panda.reach import (
     OURS,
+    RANGES,
     STORM,
+    TRUE_BOX,
+    BoxRanges,
     OursCost,
     PandaReachConfig,
     PandaState,
@@ -25,6 +28,7 @@ from amppi.envs.panda.reach import (
     box_signed_distance,
     make_reach,
     panda_cost,
+    panda_ranges,
     storm_remaining_times,
 )
 from amppi.loop import make_controller
@@ -330,3 +334,74 @@ def test_cost_option_through_make():
         OursCost(collision_margin=0.0)
     with pytest.raises(ValueError, match="not links of the chain"):
         make_reach(PandaReachConfig(cost=StormCost(collision_links=("panda_hand",))))
+
+
+def test_ranges_default_is_the_papers_table_1():
+    """Without ``ranges=`` the space is Table 1's: every mean over [true, true + 0.02]."""
+    space = make("panda_reach").space
+    assert space.names == (
+        "temperature",
+        *(f"box_{a}_mean" for a in "xyz"),
+        *(f"box_{a}_std" for a in "xyz"),
+    )
+    bounds = [(d.low, d.high) for d in space.dims]
+    assert bounds == [
+        (0.01, 2.0),
+        (0.3, 0.32),
+        (0.1, 0.12),
+        (0.6, 0.62),
+        (0.001, 0.05),
+        (0.001, 0.01),
+        (0.001, 0.03),
+    ]
+    assert make("panda_reach", ranges="paper").space == space
+    assert RANGES["paper"] == BoxRanges(mean=space_means(space), std=space_stds(space))
+
+
+def space_means(space):
+    return tuple((d.low, d.high) for d in space.dims[1:4])
+
+
+def space_stds(space):
+    return tuple((d.low, d.high) for d in space.dims[4:7])
+
+
+def test_wide_ranges_span_half_to_twice_each_true_dimension():
+    """``ranges="wide"``: means over [0.5, 2] x true, the true box interior; stds Table 1's."""
+    wide, paper = make("panda_reach", ranges="wide").space, make("panda_reach").space
+    true = np.asarray(TRUE_BOX)
+    np.testing.assert_allclose(np.asarray(space_means(wide)), np.stack([0.5 * true, 2 * true], 1))
+    assert space_stds(wide) == space_stds(paper)
+    assert wide.dims[0] == paper.dims[0]  # the temperature's range is untouched
+    low, high = np.asarray(space_means(wide)).T
+    assert np.all(low < true) and np.all(true < high)
+    task = make("panda_reach", ranges="wide", num_episodes=2)
+    _, psi = task.decode(jnp.full(task.space.ndim, 1 / 3))  # a third of the way up
+    np.testing.assert_allclose(psi.mean, true, rtol=1e-6)
+    assert task.num_episodes == 2 and task.true_theta == TRUE_BOX
+
+
+def test_wide_height_range_ends_collide_and_detour(reach):
+    """The geometry behind the wide z range: the straight start-target line clears a box
+    of the range's smallest height but hits the true one; the largest's top is 0.3 m
+    above the target."""
+    start_ee = np.asarray(reach.end_effector(reach.env.reset(jax.random.key(0), TRUE_THETA)))
+    line = start_ee + np.linspace(0, 1, 201)[:, None] * (np.asarray(CONFIG.target) - start_ee)
+    centre = jnp.asarray(CONFIG.box_centre)
+    (_, _, (z_low, z_high)) = RANGES["wide"].mean
+
+    def line_clearance(size):
+        return float(box_signed_distance(jnp.asarray(line.T), centre, jnp.asarray(size)).min())
+
+    assert line_clearance(TRUE_THETA) < 0.0
+    assert line_clearance([0.3, 0.1, z_low]) > 0.0
+    assert CONFIG.box_centre[2] + z_high / 2 - CONFIG.target[2] == pytest.approx(0.3)
+
+
+def test_unknown_ranges_name_raises_listing_the_valid_names():
+    with pytest.raises(ValueError, match=r"unknown Panda ranges 'wdie'.*paper, wide"):
+        make("panda_reach", ranges="wdie")
+    with pytest.raises(ValueError, match="valid names"):
+        panda_ranges(3)
+    custom = BoxRanges(mean=((0.2, 0.4),) * 3, std=((0.001, 0.01),) * 3)
+    assert space_means(make("panda_reach", ranges=custom).space) == custom.mean
