@@ -615,7 +615,13 @@ TRUE_BOX = (0.3, 0.1, 0.6)
 #: not a bound. The std ranges stay Table 1's (5 to 17 % of each true dimension at
 #: most): the setting changes where the belief is, not how unsure it may be, and a
 #: Gamma with the smallest mean (0.05) and the largest std of its range (0.01) is still
-#: unimodal (shape 25).
+#: unimodal (shape 25). Measured on the CPU, 2026-12-20 (K = 20, T = 30, 240 steps,
+#: 6 episodes on shared keys, lambda = 0.1, every std its smallest;
+#: ``results/panda_wide/sanity_check.md``): the true box scores g = -2800; a believed
+#: height of 0.5 x -15600 (20 steps touching the true box), of 2 x -11300; a width of
+#: 0.5 x -4000 (12 steps touching), of 2 x -3100; a length of 0.5 x or 2 x -2900 and
+#: -2800. One g of 3 episodes has a std of 70 to 1150 there: the height's ends lie
+#: about 10 such stds below the true box.
 RANGES: dict[str, BoxRanges] = {
     "paper": BoxRanges(
         mean=((0.3, 0.32), (0.1, 0.12), (0.6, 0.62)),
