@@ -91,6 +91,7 @@ def _import_mjx() -> ModuleType:
     return module
 
 
+#: ``mujoco.mjx``, imported once here without the absent-warp lines (the systems use this).
 mjx = _import_mjx()
 
 #: The MJX implementations a system may run on: MJX's JAX pipeline or MuJoCo Warp.
