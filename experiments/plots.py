@@ -13,18 +13,18 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from experiments import stats  # noqa: E402
-from experiments.stats import averaged_cumulative_reward  # noqa: E402
+from experiments import stats
+from experiments.stats import averaged_cumulative_reward
 
 __all__ = [
+    "TABLE2_LEGEND",
     "averaged_cumulative_reward",
     "base_method",
     "caption",
+    "draw_figure3",
     "figure3",
     "line_styles",
     "table2",
@@ -80,20 +80,23 @@ def line_styles(methods: Iterable[str]) -> dict[str, dict[str, object]]:
     methods = sorted(methods)
     base = {m: base_method(m, methods) for m in methods}
     bases = sorted(set(base.values()))
-    palette = [*plt.get_cmap("tab10").colors, *plt.get_cmap("tab20").colors[1::2]]
+    colormaps = matplotlib.colormaps
+    palette = [*colormaps["tab10"].colors, *colormaps["tab20"].colors[1::2]]
     colour = {b: palette[i % len(palette)] for i, b in enumerate(bases)}
     return {
         m: {"color": colour[base[m]], "linestyle": "-" if base[m] == m else "--"} for m in methods
     }
 
 
-def figure3(rows: list[dict], path: Path, against: str = "iteration") -> None:
-    """One panel per system: each method's mean curve over seeds and its bootstrap 95 % band.
+def draw_figure3(rows: list[dict], against: str = "iteration") -> Figure:
+    """Figure 3 as a matplotlib ``Figure``: one panel per system, each method's mean curve
+    over seeds and its bootstrap 95 % band.
 
     ``against`` is the x axis: ``"iteration"`` (with several candidates per iteration,
     the curve at iteration t' is over every evaluation up to and including it) or
     ``"evaluation"`` (the running mean at each evaluation); the same figure when every
-    iteration has one.
+    iteration has one. The figure is built without pyplot, so drawing it neither needs
+    nor changes a backend (a notebook shows it as the cell's value).
 
     Raises:
         ValueError: as :func:`experiments.stats.seed_curves`, or an unknown ``against``.
@@ -103,9 +106,8 @@ def figure3(rows: list[dict], path: Path, against: str = "iteration") -> None:
     curves = _curves(rows)
     systems = sorted(curves)
     batched = any(c.batch > 1 for cells in curves.values() for c in cells.values())
-    fig, axes = plt.subplots(
-        1, len(systems), figsize=(4.2 * len(systems) + 2.8, 4.4), squeeze=False
-    )
+    fig = Figure(figsize=(4.2 * len(systems) + 2.8, 4.4))
+    axes = fig.subplots(1, len(systems), squeeze=False)
     for ax, system in zip(axes[0], systems, strict=True):
         styles = line_styles(curves[system])
         for method in sorted(curves[system]):
@@ -125,9 +127,26 @@ def figure3(rows: list[dict], path: Path, against: str = "iteration") -> None:
         0.01, 0.01, caption(batched=batched, against=against), fontsize=7, wrap=True, va="bottom"
     )
     fig.tight_layout(rect=(0, 0.1, 1, 1))
+    return fig
+
+
+def figure3(rows: list[dict], path: Path, against: str = "iteration") -> None:
+    """Write :func:`draw_figure3` of ``rows`` to ``path`` (a PNG at 120 dpi).
+
+    Raises:
+        ValueError: as :func:`draw_figure3`.
+    """
+    fig = draw_figure3(rows, against)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
+
+
+#: Under each system's heading of Table 2: what its columns are.
+TABLE2_LEGEND = (
+    "R_max: the best g (mean episode return of one evaluation) over every seed and "
+    "evaluation; R_sigma: the std of that evaluation's episode returns; then the mean ± std "
+    "over seeds of each seed's best g, Figure 3's end point, and the (phi, psi) of R_max."
+)
 
 
 def table2(rows: list[dict]) -> str:
@@ -181,6 +200,8 @@ def table2(rows: list[dict]) -> str:
         ]
         lines += [
             f"### {system}",
+            "",
+            TABLE2_LEGEND,
             "",
             "| " + " | ".join(header) + " |",
             "|" + "---|" * len(header),

@@ -214,16 +214,40 @@ def write_video(frames_: Frames, path: Path, fps: int) -> list[Path]:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.render", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("run_dir", type=Path, help="a sweep's output folder")
-    parser.add_argument("--system", help="default: the run's only system")
-    parser.add_argument("--method", default="bore-mlp")
+    parser.add_argument("--system", help="the system to draw (default: the run's only system)")
+    parser.add_argument(
+        "--method",
+        default="bore-mlp",
+        help="whose best candidate (largest finite g) to draw (default: %(default)s)",
+    )
     parser.add_argument("--steps", type=int, help="control steps (default: the run's episode)")
-    parser.add_argument("--size", type=int, default=320, help="frame width and height, pixels")
-    parser.add_argument("--fps", type=int, default=20)
-    parser.add_argument("--every", type=int, default=1, help="keep every N-th frame (smaller file)")
-    parser.add_argument("--seed", type=int, default=0, help="the episode's key")
-    parser.add_argument("--out", type=Path, help="default: RUN_DIR/videos/SYSTEM_METHOD")
+    parser.add_argument(
+        "--size",
+        type=int,
+        default=320,
+        help="frame width and height in pixels (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--fps", type=int, default=20, help="frames per second of the video (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        help="keep every N-th frame, for a smaller file (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="the episode's PRNG key (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        help="the video's path without suffix (default: RUN_DIR/videos/SYSTEM_METHOD)",
+    )
     args = parser.parse_args(argv)
     for name in ("steps", "size", "fps", "every"):
         value = getattr(args, name)

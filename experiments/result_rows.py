@@ -2,10 +2,11 @@
 
 Every file is written atomically (a temporary file in the same folder, fsync, then
 ``os.replace``), so an interrupted sweep leaves either the old file or the new one,
-never half of one. A cell file that exists and validates is finished; resume skips
-it. Beside each cell's CSV, ``seed<k>.json`` records the settings it was computed
-under (written first: a CSV without it predates the records and is refused). A cell
-file that does not validate raises :class:`ResultsError` naming the file and what is
+never half of one; it gets the permissions of any new file (``0666`` less the
+umask). A cell file that exists and validates is finished; resume skips it. Beside
+each cell's CSV, ``seed<k>.json`` records the settings it was computed under
+(written first: a CSV without it predates the records and is refused). A cell file
+that does not validate raises :class:`ResultsError` naming the file and what is
 wrong, and is never dropped silently.
 
 Columns: system, method, seed, iteration, batch_index, g (the mean episode return),
@@ -27,8 +28,9 @@ import io
 import json
 import os
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "COLUMNS",
@@ -39,10 +41,13 @@ __all__ = [
     "read_results",
     "read_settings",
     "row_index",
+    "run_manifest",
     "settings_path",
+    "to_csv",
     "write_atomic",
     "write_atomic_bytes",
     "write_cell",
+    "write_manifest",
 ]
 
 COLUMNS = (
@@ -73,11 +78,28 @@ def write_atomic(path: Path, text: str) -> None:
     write_atomic_bytes(path, text.encode())
 
 
+def _umask() -> int:
+    """The process's umask: from ``/proc/self/status`` where Linux gives it (reading it
+    there changes nothing), else by setting it and putting it back."""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1], 8) for line in f if line.startswith("Umask:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        mask = os.umask(0o022)
+        os.umask(mask)
+        return mask
+
+
 def write_atomic_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file, fsync and a rename."""
+    """Write ``data`` to ``path`` through a temporary file, fsync and a rename.
+
+    The file gets ``0666 & ~umask``, as ``open(path, "w")`` would give it (the
+    temporary file is created ``0600``).
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -112,7 +134,9 @@ def row_index(iterations: int, design: int = 0, batch: int = 1) -> list[tuple[in
     return first + [(t, j) for t in range(len(first), iterations) for j in range(batch)]
 
 
-def _to_csv(rows: Iterable[dict]) -> str:
+def to_csv(rows: Iterable[dict]) -> str:
+    """``rows`` as the text of a results CSV (:data:`COLUMNS`; ``x``, ``phi`` and ``psi``
+    JSON-encoded where they are not strings yet; ``batch_index`` 0 where absent)."""
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
     writer.writeheader()
@@ -129,7 +153,7 @@ def _to_csv(rows: Iterable[dict]) -> str:
 def write_cell(path: Path, rows: Sequence[dict], settings: dict) -> None:
     """Write a finished cell: its settings record first, then its rows (which finish it)."""
     write_atomic(settings_path(path), json.dumps(settings, indent=1, sort_keys=True) + "\n")
-    write_atomic(path, _to_csv(rows))
+    write_atomic(path, to_csv(rows))
 
 
 def read_settings(cell: Path) -> dict:
@@ -233,10 +257,33 @@ def merge_cells(
     for system, method, seed in cells:
         path = cell_path(out_dir, system, method, seed)
         rows.extend(read_cell(path, system, method, seed, iterations, design, batch))
-    write_atomic(out_dir / "results.csv", _to_csv(rows))
+    write_atomic(out_dir / "results.csv", to_csv(rows))
     return rows
 
 
 def read_results(path: Path) -> list[dict]:
     """Read a merged results file (for plots and analysis)."""
     return read_rows(path)
+
+
+def run_manifest(config: Mapping[str, Any], timings: Mapping[str, Any]) -> dict:
+    """What a results folder's ``manifest.json`` holds: the run's ``config`` and
+    ``timings``, the library versions, the devices, the git revision, the amppi sources'
+    fingerprint and ``XLA_FLAGS`` (:mod:`experiments.host`, :func:`experiments.resume.code_record`).
+    """
+    from experiments import host, resume
+
+    return {
+        "config": dict(config),
+        "versions": host.versions(),
+        "device": host.description(),
+        "git_revision": host.git_revision(),
+        "code": resume.code_record(),
+        "xla_flags": os.environ.get("XLA_FLAGS"),
+        "timings": dict(timings),
+    }
+
+
+def write_manifest(path: Path, manifest: Mapping[str, Any]) -> None:
+    """Write a :func:`run_manifest` record as indented JSON (atomically)."""
+    write_atomic(path, json.dumps(manifest, indent=2, default=str) + "\n")

@@ -1,8 +1,8 @@
 """The sweep's command line: one flag per :class:`~experiments.sweep_config.SweepConfig`
 field (:data:`FLAGS`, with its help) and :func:`parse_args`.
 
-The defaults are the dataclass's; a config that does not validate becomes argparse's
-exit status 2 with the ``ValueError``'s message.
+The defaults are the dataclass's, and ``--help`` shows each; a config that does not
+validate becomes argparse's exit status 2 with the ``ValueError``'s message.
 """
 
 from __future__ import annotations
@@ -168,7 +168,7 @@ FLAGS: tuple[tuple[str, dict], ...] = (
             metavar="SECONDS",
             help="stop cleanly after the last chunk that fits in this many seconds (estimated "
             f"from the chunks so far), with exit status {EXIT_TIME_BUDGET}; rerun the same "
-            "command to resume",
+            "command to resume (default: no budget)",
         ),
     ),
     (
@@ -189,6 +189,20 @@ def _defaults() -> dict:
     }
 
 
+def _help_with_default(keywords: dict, default: object) -> dict:
+    """``keywords`` with ``(default: ...)`` added to a help that does not name its default
+    (left as it is for switches and for defaults of None or nothing)."""
+    text = keywords.get("help", "")
+    if (
+        "default" in text
+        or default is None
+        or default == ()
+        or keywords.get("action") in ("store_true", "store_false")
+    ):
+        return keywords
+    return {**keywords, "help": f"{text} (default: %(default)s)"}
+
+
 def parse_args(argv: list[str] | None = None) -> SweepConfig:
     """Parse the command line into a validated :class:`SweepConfig` (exit 2 on bad input)."""
     parser = argparse.ArgumentParser(
@@ -200,7 +214,8 @@ def parse_args(argv: list[str] | None = None) -> SweepConfig:
     defaults = _defaults()
     for flag, keywords in FLAGS:
         dest = keywords.get("dest", flag[2:].replace("-", "_"))
-        parser.add_argument(flag, **{"default": defaults[dest], **keywords})
+        default = keywords.get("default", defaults[dest])
+        parser.add_argument(flag, **{"default": default, **_help_with_default(keywords, default)})
     args = parser.parse_args(argv)
     if args.methods == ("all",):
         args.methods = optim.NAMES

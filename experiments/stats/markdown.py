@@ -150,8 +150,10 @@ def report(
 ) -> str:
     """The whole markdown report: the rank table, the claims and what they rest on.
 
-    ``first_ask``: the initial design's size (the manifest's ``num_initial``), for the
-    boundary section; ``None`` leaves that section out.
+    The claims and the largest-gap sections appear only where the rows hold what they
+    compare (a one-system run has neither). ``first_ask``: the initial design's size
+    (the manifest's ``num_initial``), for the boundary section; ``None`` leaves that
+    section out.
     """
     cells = seed_curves(rows)
     stats = rank_against_best(cells, resamples=resamples, seed=seed, level=level)
@@ -185,28 +187,32 @@ def report(
         f"paired p a comparison can reach: {floors}.",
         "",
         markdown_table(stats, level),
-        "",
-        "## The paper's section 5.4 claims",
-        "",
-        "Each system's claims are one family, corrected by Holm's step-down method "
-        f"(family-wise error rate {alpha:g}). A claim holds when the difference's interval "
-        f"lies above 0 and its Holm-adjusted p < {alpha:g}; reversed when it lies below 0 "
-        f"and the opposite test's adjusted p < {alpha:g}; otherwise it is not shown by "
-        "these seeds.",
-        "",
-        claims_table(claims, level, alpha) if claims else "(no system holds both sides of a claim)",
-        "",
-        f"## The largest gap on {PAPER_LARGEST_GAP_SYSTEM}",
-        "",
-        "BORE's relative difference over GP-BO on the Panda against every other system's "
-        "(holds: BORE's lead on the Panda holds and its interval lies above all others').",
-        "",
     ]
-    if gaps:
-        lines += ["| claim | metric | verdict |", "|---|---|---|"]
+    if claims:  # a section only where some system holds both sides of a claim
+        lines += [
+            "",
+            "## The paper's section 5.4 claims",
+            "",
+            "Each system's claims are one family, corrected by Holm's step-down method "
+            f"(family-wise error rate {alpha:g}). A claim holds when the difference's interval "
+            f"lies above 0 and its Holm-adjusted p < {alpha:g}; reversed when it lies below 0 "
+            f"and the opposite test's adjusted p < {alpha:g}; otherwise it is not shown by "
+            "these seeds.",
+            "",
+            claims_table(claims, level, alpha),
+        ]
+    if gaps:  # needs PAPER_LARGEST_GAP_SYSTEM and another system with both sides
+        lines += [
+            "",
+            f"## The largest gap on {PAPER_LARGEST_GAP_SYSTEM}",
+            "",
+            "BORE's relative difference over GP-BO on the Panda against every other system's "
+            "(holds: BORE's lead on the Panda holds and its interval lies above all others').",
+            "",
+            "| claim | metric | verdict |",
+            "|---|---|---|",
+        ]
         lines += [f"| {a} ahead of {b} | {m} | {v} |" for a, b, m, v in gaps]
-    else:
-        lines.append(f"(needs {PAPER_LARGEST_GAP_SYSTEM} and another system with both sides)")
     if first_ask is not None:
         lines += [
             "",

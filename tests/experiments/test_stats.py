@@ -298,7 +298,8 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
     assert [row[1] for row in body] == ["**bore-mlp** (best)", "gp-homo"]
     assert body[1][5] == "0.12"  # paired: ahead on all 3 seeds
     assert "| pendulum | bore-mlp ahead of gp-homo | end | 3 vs 3 |" in text
-    assert "## The largest gap on panda_reach" in text
+    assert "## The paper's section 5.4 claims" in text
+    assert "largest gap" not in text  # one system: nothing to compare the Panda's gap with
     with pytest.raises(SystemExit, match="error: .*results.csv"):
         stats.main([str(tmp_path / "missing"), "--out", str(out)])
 
