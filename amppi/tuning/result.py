@@ -1,12 +1,23 @@
-"""What :func:`amppi.tune` returns: the best points, the history and the tuned controller."""
+"""What :func:`amppi.tune` returns: the best points, the history and the tuned controller.
+
+A :class:`TuneResult` is kept on disk in a sweep's own files (:meth:`TuneResult.save`,
+:meth:`TuneResult.load`): ``results.csv`` in :mod:`experiments.result_rows`' columns
+and ``manifest.json`` with the settings, the library versions and the code revision, so
+``python -m experiments.report`` and ``python -m experiments.stats`` read a saved folder
+as they read a sweep's. Saving, loading and :meth:`TuneResult.plot` import
+:mod:`experiments` (shipped in the same distribution) on use, never at import.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import types
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -29,7 +40,15 @@ from amppi.loop import (
     make_controller,
 )
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 __all__ = ["TuneResult", "TunedController", "TunedPoint", "best_point", "row_iterations"]
+
+#: The files :meth:`TuneResult.save` writes into its folder.
+RESULTS_FILE, MANIFEST_FILE = "results.csv", "manifest.json"
+#: ``manifest.json``'s ``config.source`` for a saved :class:`TuneResult`.
+SOURCE = "amppi.tune"
 
 
 def row_iterations(rows: int, design: int = 0, batch: int = 1) -> np.ndarray:
@@ -230,6 +249,216 @@ class TuneResult:
         sizes = EvalConfig(num_samples=num_samples, horizon=horizon).resolve(self.config)
         controller = make_controller(self.task, sizes.num_samples, sizes.horizon, **options)
         return TunedController(controller, params, psi)
+
+    def rows(self) -> list[dict]:
+        """One dict per evaluation, in ``results.csv``'s columns
+        (:data:`experiments.result_rows.COLUMNS`), methods then seeds then evaluations.
+
+        ``x`` is the ``(d,)`` unit-cube point as a list, ``phi`` and ``psi`` dicts of its
+        decoded values by name; ``elapsed_s`` is NaN: a tuning run times itself as a
+        whole (:attr:`run_s`), not per iteration.
+        """
+        history = self.history
+        named = self.task.named_values(jnp.asarray(history.x))
+        phi, psi = ({k: np.asarray(v) for k, v in named[c].items()} for c in ("phi", "psi"))
+        iteration = self.iteration
+        batch_index = np.arange(iteration.size) - np.searchsorted(iteration, iteration)
+        out = []
+        for m, method in enumerate(self.methods):
+            for s, seed in enumerate(self.seeds):
+                for r in range(iteration.size):
+                    index = (m, s, r)
+                    out.append(
+                        {
+                            "system": self.task.name,
+                            "method": method,
+                            "seed": int(seed),
+                            "iteration": int(iteration[r]),
+                            "batch_index": int(batch_index[r]),
+                            "g": float(history.g[index]),
+                            "g_std": float(history.g_std[index]),
+                            "x": [float(v) for v in history.x[index]],
+                            "phi": {k: float(v[index]) for k, v in phi.items()},
+                            "psi": {k: float(v[index]) for k, v in psi.items()},
+                            "nonfinite_rollouts": int(history.nonfinite_rollouts[index]),
+                            "kept_plan_steps": int(history.kept_plan_steps[index]),
+                            "elapsed_s": float("nan"),
+                        }
+                    )
+        return out
+
+    def to_frame(self):
+        """:meth:`rows` as a ``pandas.DataFrame``, ``phi`` and ``psi`` spread into one
+        column per name (``temperature``, ``noise_std``, ``<theta>_mean``, ...).
+
+        Raises:
+            ImportError: pandas is not installed (``pip install pandas``); :meth:`rows`
+                gives the same table as dicts, and :meth:`save` writes it as a CSV.
+        """
+        try:
+            import pandas
+        except ImportError as error:
+            raise ImportError(
+                "TuneResult.to_frame needs pandas (pip install pandas); without it, "
+                "TuneResult.rows() gives the same table as a list of dicts, and "
+                f"TuneResult.save(folder) writes it as folder/{RESULTS_FILE}"
+            ) from error
+        flat = [
+            {
+                **{k: v for k, v in row.items() if k not in ("phi", "psi")},
+                **row["phi"],
+                **row["psi"],
+            }
+            for row in self.rows()
+        ]
+        return pandas.DataFrame(flat)
+
+    def plot(self, path: str | Path | None = None, against: str = "iteration") -> Figure:
+        """Figure 3 of this run: each method's mean over seeds of the averaged cumulative
+        reward, with its bootstrap band (:func:`experiments.plots.draw_figure3`).
+
+        Args:
+            path: where to write it as a PNG too (``None``: only returned).
+            against: the x axis, ``"iteration"`` or ``"evaluation"``.
+
+        Returns:
+            The matplotlib ``Figure`` (a notebook shows it as the cell's value).
+        """
+        from experiments import plots
+
+        figure = plots.draw_figure3(self.rows(), against)
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            figure.savefig(path, dpi=120)
+        return figure
+
+    def save(self, folder: str | Path) -> Path:
+        """Write ``folder/results.csv`` (:meth:`rows`) and ``folder/manifest.json``.
+
+        The manifest is the sweep's (:func:`experiments.result_rows.run_manifest`): the
+        settings under ``config`` (``source`` ``"amppi.tune"``, the system, methods,
+        seeds, iterations, design and batch, K, T, n_e, n_s), the library versions, the
+        devices, the git revision and the amppi sources' fingerprint; ``timings`` holds
+        :attr:`compile_s` and :attr:`run_s`, ``task`` the task's ranges and sizes.
+        Files are written atomically; an existing save in ``folder`` is replaced.
+
+        Returns:
+            The folder.
+        """
+        from experiments import provenance, result_rows
+
+        folder = Path(folder)
+        rows = self.rows()
+        iterations = int(self.iteration[-1]) + 1 if self.iteration.size else 0
+        config = {
+            "source": SOURCE,
+            "systems": [self.task.name],
+            "methods": list(self.methods),
+            "seeds": [int(s) for s in self.seeds],
+            "iterations": iterations,
+            "num_initial": self.design_size,
+            "design_size": self.design_size,
+            "batch": self.batch,
+            **provenance.jsonable(self.config),
+        }
+        timings = {"compile_s": self.compile_s, "run_s": self.run_s}
+        manifest = result_rows.run_manifest(config, timings)
+        task = {f.name: getattr(self.task, f.name) for f in dataclasses.fields(self.task)}
+        manifest["task"] = provenance.jsonable({k: v for k, v in task.items() if k != "env"})
+        result_rows.write_atomic(folder / RESULTS_FILE, result_rows.to_csv(rows))
+        result_rows.write_manifest(folder / MANIFEST_FILE, manifest)
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path, task: Task | None = None) -> TuneResult:
+        """The :class:`TuneResult` that :meth:`save` wrote into ``folder``.
+
+        Args:
+            folder: a folder :meth:`save` wrote.
+            task: the task it tuned; ``None`` rebuilds one of ours by name
+                (:func:`amppi.tuning.as_task` with the saved ranges and sizes), so a
+                user's own system must be given again.
+
+        Raises:
+            ValueError: the folder holds no saved tuning run (a sweep's folder, or
+                files missing), a user's system without ``task``, or a ``task`` whose
+                ranges do not decode the saved points to the saved phi and psi.
+            experiments.result_rows.ResultsError: ``results.csv`` is corrupt.
+        """
+        from amppi import envs
+        from experiments import result_rows
+
+        folder = Path(folder)
+        try:
+            manifest = json.loads((folder / MANIFEST_FILE).read_text())
+        except (OSError, ValueError) as error:
+            raise ValueError(f"{folder}: no saved tuning run ({MANIFEST_FILE}: {error})") from None
+        config = manifest.get("config", {})
+        if config.get("source") != SOURCE or "task" not in manifest:
+            raise ValueError(
+                f"{folder}: {MANIFEST_FILE} is not a saved TuneResult's (a sweep's folder? "
+                "python -m experiments.report and experiments.stats read those)"
+            )
+        name = config["systems"][0]
+        if task is None:
+            if name not in envs.NAMES:
+                raise ValueError(
+                    f"{folder}: system {name!r} is not one of ours ({', '.join(envs.NAMES)}); "
+                    "pass its Task: TuneResult.load(folder, task=...)"
+                )
+            from amppi.tuning.user_task import as_task
+
+            fields = {k: v for k, v in manifest["task"].items() if k != "name"}
+            task = as_task(name, **fields)
+        rows = result_rows.read_results(folder / RESULTS_FILE)
+        methods, seeds = tuple(config["methods"]), tuple(config["seeds"])
+        shape = (len(methods), len(seeds))
+        if not rows or len(rows) % (shape[0] * shape[1]):
+            raise ValueError(
+                f"{folder}: {len(rows)} rows do not fill {shape[0]} methods x {shape[1]} seeds"
+            )
+        evaluations = len(rows) // (shape[0] * shape[1])
+        column = lambda key, dtype: np.asarray([r[key] for r in rows], dtype).reshape(
+            *shape, evaluations, *np.shape(rows[0][key])
+        )
+        history = RunResult(
+            x=column("x", np.float32),
+            g=column("g", np.float32),
+            g_std=column("g_std", np.float32),
+            nonfinite_rollouts=column("nonfinite_rollouts", np.int32),
+            kept_plan_steps=column("kept_plan_steps", np.int32),
+        )
+        if [r["method"] for r in rows[:: shape[1] * evaluations]] != list(methods):
+            raise ValueError(f"{folder}: {RESULTS_FILE}'s rows are not in the manifest's order")
+        named = task.named_values(jnp.asarray(history.x))
+        for part in ("phi", "psi"):
+            for key, values in named[part].items():
+                saved = np.asarray([r[part].get(key, np.nan) for r in rows]).reshape(values.shape)
+                if not np.allclose(np.asarray(values), saved, rtol=1e-4, equal_nan=True):
+                    raise ValueError(
+                        f"{folder}: the task's ranges do not decode the saved x to the saved "
+                        f"{part} {key!r}: pass the Task that was tuned"
+                    )
+        sizes = EvalConfig(**{f.name: config[f.name] for f in dataclasses.fields(EvalConfig)})
+        batch, design = int(config["batch"]), int(config["design_size"])
+        iteration = row_iterations(evaluations, design, batch)
+        best = {
+            method: best_point(task, method, history, seeds, m, iteration)
+            for m, method in enumerate(methods)
+        }
+        timings = manifest.get("timings", {})
+        return cls(
+            task=task,
+            methods=methods,
+            seeds=seeds,
+            config=sizes,
+            history=history,
+            best=types.MappingProxyType(best),
+            compile_s=float(timings.get("compile_s", 0.0)),
+            run_s=float(timings.get("run_s", 0.0)),
+            batch=batch,
+            design_size=design,
+        )
 
     def summary(self) -> str:
         """One line per method: its best g (and episode std), phi and psi by name."""
