@@ -12,14 +12,30 @@ found, turning XNNPACK off (:data:`JAXLIB_0_10_CPU_FLAGS`, set for jaxlib 0.10 o
 let 4 of 4 long sweeps finish against 3 of 7; the flags stay so that CPU results keep
 their values.
 ``experiments.watchdog`` still restarts a sweep that stalls, and it resumes.
+
+``import amppi`` applies them (:func:`configure_on_import`): XLA reads ``XLA_FLAGS``
+when JAX starts its backend (the first device query or computation), not when ``jax``
+is imported, so importing amppi after ``import jax`` still works. Where JAX has already
+started, the flags can no longer take effect and one warning says so. Set
+``AMPPI_XLA_FLAGS=0`` to leave ``XLA_FLAGS`` alone.
 """
 
 from __future__ import annotations
 
+import functools
 import os
+import sys
+import warnings
 from importlib import metadata
 
-__all__ = ["CPU_FLAGS", "JAXLIB_0_10_CPU_FLAGS", "configure", "cpu_flags"]
+__all__ = [
+    "CPU_FLAGS",
+    "JAXLIB_0_10_CPU_FLAGS",
+    "OPT_OUT",
+    "configure",
+    "configure_on_import",
+    "cpu_flags",
+]
 
 #: Set on every CPU run: XLA's fusion emitters off (the module docstring).
 CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false"
@@ -30,6 +46,11 @@ JAXLIB_0_10_CPU_FLAGS = (
 )
 
 
+#: The environment variable that, set to ``0``, keeps ``import amppi`` off ``XLA_FLAGS``.
+OPT_OUT = "AMPPI_XLA_FLAGS"
+
+
+@functools.cache
 def has_cuda_plugin() -> bool:
     return any(
         (dist.metadata["Name"] or "").lower().replace("_", "-").startswith("jax-cuda")
@@ -52,3 +73,30 @@ def configure() -> None:
     if has_cuda_plugin() or flags in os.environ.get("XLA_FLAGS", ""):
         return
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip()
+
+
+def jax_started() -> bool:
+    """Whether JAX has started a backend in this process (it has read ``XLA_FLAGS``)."""
+    bridge = sys.modules.get("jax._src.xla_bridge")
+    return bool(getattr(bridge, "_backends", None))
+
+
+def configure_on_import() -> None:
+    """:func:`configure`, run by ``import amppi``; warns once where JAX has already
+    started without the flags (they would apply to the next process only), and does
+    nothing when ``AMPPI_XLA_FLAGS=0``."""
+    if os.environ.get(OPT_OUT) == "0":
+        return
+    if not jax_started():
+        configure()
+        return
+    if has_cuda_plugin() or cpu_flags() in os.environ.get("XLA_FLAGS", ""):
+        return
+    warnings.warn(
+        "amppi was imported after JAX started its CPU backend, so its XLA flags "
+        f"({cpu_flags()}) do not apply: MJX systems may run far slower on the CPU. "
+        "Import amppi before JAX's first computation, or set XLA_FLAGS yourself "
+        f"(amppi.xla_flags.cpu_flags()); {OPT_OUT}=0 silences this.",
+        RuntimeWarning,
+        stacklevel=3,
+    )
