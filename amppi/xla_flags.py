@@ -32,6 +32,7 @@ __all__ = [
     "CPU_FLAGS",
     "JAXLIB_0_10_CPU_FLAGS",
     "OPT_OUT",
+    "compilation_cache_dir",
     "configure",
     "configure_on_import",
     "cpu_flags",
@@ -100,3 +101,13 @@ def configure_on_import() -> None:
         RuntimeWarning,
         stacklevel=3,
     )
+
+
+def compilation_cache_dir() -> str:
+    """Where JAX's persistent compilation cache goes: ``$JAX_CACHE_DIR`` if set, else
+    ``$XDG_CACHE_HOME/amppi/jax``, else ``~/.cache/amppi/jax`` (the user's cache, not the
+    current directory)."""
+    if os.environ.get("JAX_CACHE_DIR"):
+        return os.environ["JAX_CACHE_DIR"]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "amppi", "jax")

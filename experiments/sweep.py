@@ -445,7 +445,7 @@ def main(argv: list[str] | None = None) -> None:
     """The command line; exit status 0 done, 1 error, 2 bad arguments, 3 time budget."""
     argv = sys.argv[1:] if argv is None else list(argv)
     config = parse_args(argv)
-    jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_CACHE_DIR", ".jax_cache"))
+    jax.config.update("jax_compilation_cache_dir", xla_flags.compilation_cache_dir())
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     print(
         f"device: {jax.default_backend()} {[d.device_kind for d in jax.devices()]}", file=sys.stderr

@@ -75,3 +75,14 @@ def test_importing_amppi_after_jax_started_warns_once():
 def test_the_opt_out_leaves_xla_flags_alone():
     flags, warned = _python(REPORT.format(before="pass"), **{xla_flags.OPT_OUT: "0"}).stdout.split()
     assert flags == "''" and warned == "0"
+
+
+def test_the_compilation_cache_goes_to_the_user_s_cache_folder(monkeypatch, tmp_path):
+    monkeypatch.delenv("JAX_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert xla_flags.compilation_cache_dir() == str(tmp_path / "xdg" / "amppi" / "jax")
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert xla_flags.compilation_cache_dir() == str(tmp_path / "home" / ".cache" / "amppi" / "jax")
+    monkeypatch.setenv("JAX_CACHE_DIR", str(tmp_path / "mine"))
+    assert xla_flags.compilation_cache_dir() == str(tmp_path / "mine")
