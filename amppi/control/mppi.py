@@ -46,6 +46,7 @@ __all__ = [
     "MPPIInfo",
     "MPPIParams",
     "MPPIState",
+    "check_model",
     "mppi",
     "mppi_weights",
     "rollout_cost",
@@ -309,6 +310,72 @@ def rollout_cost(
     return total
 
 
+def _name(function: Callable) -> str:
+    return getattr(function, "__qualname__", None) or repr(function)
+
+
+def _shapes(tree: Any) -> Any:
+    """Each leaf's ``(shape, dtype)``, for messages and for comparing states."""
+    return jax.tree.map(
+        lambda leaf: (tuple(jnp.shape(leaf)), str(getattr(leaf, "dtype", type(leaf).__name__))),
+        tree,
+    )
+
+
+def check_model(
+    dynamics: Dynamics,
+    running_cost: RunningCost,
+    terminal_cost: TerminalCost | None,
+    state: State,
+    action: Any,
+    theta: Any,
+) -> None:
+    """Trace the model once on shapes (``jax.eval_shape``): ``dynamics`` must return a
+    state of the structure, shapes and dtypes it is given (the rollout's scan carries
+    it), the costs a scalar.
+
+    Args:
+        state: a state, or its ``jax.ShapeDtypeStruct`` leaves.
+        action: ``(A,)`` an action (or its shape and dtype).
+        theta: ``(P,)`` a model parameter vector (or its shape and dtype).
+
+    Raises:
+        TypeError: naming the function and the shapes, for a function that fails on
+            these shapes, a ``dynamics`` that changes the state's shapes, or a cost
+            that is not of shape ``()``.
+    """
+    where = f"state {_shapes(state)}, action {_shapes(action)}, theta {_shapes(theta)}"
+
+    def traced(role: str, function: Callable, *args: Any) -> Any:
+        try:
+            return jax.eval_shape(function, *args)
+        except Exception as error:
+            raise TypeError(
+                f"mppi: {role} {_name(function)} fails on {where}: {type(error).__name__}: "
+                f"{str(error).splitlines()[0] if str(error) else ''}"
+            ) from error
+
+    next_state = traced("dynamics", dynamics, state, action, theta)
+    given, returned = _shapes(state), _shapes(next_state)
+    if jax.tree.structure(state) != jax.tree.structure(next_state) or jax.tree.leaves(
+        given
+    ) != jax.tree.leaves(returned):
+        raise TypeError(
+            f"mppi: dynamics {_name(dynamics)} must return a state of the shapes and dtypes "
+            f"it is given (the rollout carries it): given {given}, returned {returned}"
+        )
+    costs = [("running_cost", running_cost, (next_state, action, theta))]
+    if terminal_cost is not None:
+        costs.append(("terminal_cost", terminal_cost, (next_state, theta)))
+    for role, function, args in costs:
+        cost = traced(role, function, *args)
+        if not isinstance(cost, jax.ShapeDtypeStruct) or cost.shape != ():
+            raise TypeError(
+                f"mppi: {role} {_name(function)} must return a scalar (shape ()), got "
+                f"{_shapes(cost)} on {where}"
+            )
+
+
 def mppi(
     dynamics: Dynamics,
     running_cost: RunningCost,
@@ -335,6 +402,11 @@ def mppi(
         ``(A,)`` to apply, the next controller state and :class:`MPPIInfo`.
 
     :func:`amppi.loop.make_controller` builds the same from a :class:`~amppi.envs.Task`.
+
+    The first trace of ``step`` for a state of new shapes checks the model on those
+    shapes (:func:`check_model`): a ``dynamics`` that changes the state's shape, or a
+    cost that is not a scalar, raises a ``TypeError`` naming the function and the
+    shapes instead of failing deep inside the rollout's scan.
 
     Example (the pendulum's model, its rod length ``theta = (l,)`` uncertain)::
 
@@ -377,10 +449,19 @@ def mppi(
         thetas = sample_theta(theta_key, psi, num_samples, config.theta_sampler)
         return Draws(normals=normals, thetas=thetas)
 
+    checked: set = set()  # the state structures and shapes already checked
+
+    def check(state: State, action: Array, theta: Array) -> None:
+        signature = (jax.tree.structure(state), str(jax.tree.leaves(_shapes(state))))
+        if signature not in checked:
+            check_model(dynamics, running_cost, terminal_cost, state, action, theta)
+            checked.add(signature)
+
     def step_with(
         draws: Draws, cstate: MPPIState, state: State, params: MPPIParams
     ) -> tuple[Float[Array, " A"], MPPIState, MPPIInfo]:
         nominal = cstate.nominal
+        check(state, nominal[0], draws.thetas[0])
         noise = params.noise_std * split_rollouts(draws.normals.astype(nominal.dtype))
         perturbed = jnp.clip(nominal + noise, low, high)
         thetas = split_rollouts(draws.thetas)

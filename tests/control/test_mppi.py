@@ -80,7 +80,8 @@ def test_step_moves_toward_lower_cost_within_bounds_and_samples_theta_per_rollou
     cstate = ctrl.init(jax.random.key(0))
     for i in range(5):
         action, cstate, info = step(jax.random.key(i), cstate, jnp.zeros(1), params, psi)
-    assert seen == [(1,)]  # traced once, theta seen per rollout as (P,) under vmap
+    # traced twice: once by the shape check, once under vmap (theta seen per rollout as (P,))
+    assert seen == [(1,), (1,)]
     assert 0.5 < float(action[0]) <= 1.0
     assert bool(jnp.all(jnp.abs(cstate.nominal) <= 1.0))
     assert not bool(info.all_nonfinite)
@@ -167,7 +168,7 @@ def test_terminal_cost_changes_the_chosen_action_and_sees_theta():
 
     assert abs(first_action(None)) < 0.15
     assert first_action(below_theta) > 0.2
-    assert seen == [(1,)]
+    assert seen == [(1,), (1,)]  # the shape check's trace, then the rollouts'
 
 
 def test_nonfinite_terminal_cost_gives_its_rollouts_zero_weight():
@@ -223,3 +224,45 @@ def test_config_validation(kwargs, message):
 def test_params_validation(temperature, noise_std, message):
     with pytest.raises(ValueError, match=message):
         MPPIParams.create(temperature, noise_std)
+
+
+def _tiny_controller(dynamics, running_cost, terminal_cost=None):
+    from amppi.control import MPPIConfig, MPPIParams, mppi
+    from amppi.distributions import GammaParams
+
+    config = MPPIConfig(8, 4, action_low=[-1.0], action_high=[1.0])
+    ctrl = mppi(dynamics, running_cost, config, terminal_cost)
+    params = MPPIParams.create(1.0, 0.5)
+    psi = GammaParams.create(mean=[1.0], std=[0.1])
+    return ctrl, params, psi
+
+
+def test_a_dynamics_that_changes_the_state_s_shape_is_named_with_the_shapes():
+    def grow(state, action, theta):
+        return jnp.concatenate([state, action])
+
+    ctrl, params, psi = _tiny_controller(grow, lambda s, a, th: jnp.sum(s**2))
+    step = jax.jit(ctrl.step)
+    with pytest.raises(TypeError, match=r"dynamics .*grow must return a state of the shapes") as e:
+        step(jax.random.key(0), ctrl.init(None), jnp.zeros(2), params, psi)
+    assert "given ((2,), 'float32'), returned ((3,), 'float32')" in str(e.value)
+    assert len(str(e.value).splitlines()) == 1
+
+
+def test_a_cost_that_is_not_a_scalar_and_a_failing_model_are_named():
+    ctrl, params, psi = _tiny_controller(lambda s, a, th: s + a[0], lambda s, a, th: s**2)
+    with pytest.raises(TypeError, match=r"running_cost .*<lambda> must return a scalar.*\(2,\)"):
+        ctrl.step(jax.random.key(0), ctrl.init(None), jnp.zeros(2), params, psi)
+
+    def terminal(state, theta):
+        return state @ jnp.ones(5)  # the wrong size
+
+    ctrl, params, psi = _tiny_controller(
+        lambda s, a, th: s + a[0], lambda s, a, th: jnp.sum(s), terminal
+    )
+    with pytest.raises(TypeError, match=r"terminal_cost .*terminal fails on state \(\(2,\)"):
+        ctrl.step(jax.random.key(0), ctrl.init(None), jnp.zeros(2), params, psi)
+    action, _, _ = ctrl.step(
+        jax.random.key(0), ctrl.init(None), jnp.zeros(5), params, psi
+    )  # a state the model fits still steps
+    assert action.shape == (1,)
