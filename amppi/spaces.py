@@ -4,6 +4,11 @@ Optimisers work on ``[0, 1]^d``; a :class:`Box` turns a unit-cube point into the
 physical values (``decode``) and back (``encode``). A log-scaled dimension is
 uniform in ``log(value)`` on the cube, which suits scale parameters such as the
 MPPI temperature that span orders of magnitude.
+
+The arithmetic is two pure functions of a :class:`Bounds` pytree, :func:`decode` and
+:func:`encode`: ``Box.decode`` is ``decode(box.bounds(), unit)``, and a compiled run that
+takes the bounds as an argument (traced) instead of closing over a ``Box`` (constants)
+decodes with the same function, so new ranges do not recompile it.
 """
 
 from __future__ import annotations
@@ -11,11 +16,42 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
-__all__ = ["Box", "Dim"]
+__all__ = ["Bounds", "Box", "Dim", "decode", "encode"]
+
+
+class Bounds(NamedTuple):
+    """A box's bounds as arrays (a pytree: traced where passed as an argument).
+
+    Attributes:
+        low: ``(d,)`` lower bounds, ``log(low)`` on a log-scaled dimension.
+        high: ``(d,)`` upper bounds, ``log(high)`` on a log-scaled dimension.
+        log: ``(d,)`` bool, which dimensions are log-scaled.
+    """
+
+    low: Float[Array, " d"]
+    high: Float[Array, " d"]
+    log: Array
+
+
+def decode(bounds: Bounds, unit: Float[Array, "... d"]) -> Float[Array, "... d"]:
+    """Map ``(..., d)`` unit-cube points (clipped to ``[0, 1]``) to ``(..., d)`` values."""
+    scaled = bounds.low + jnp.clip(unit, 0.0, 1.0) * (bounds.high - bounds.low)
+    return jnp.where(bounds.log, jnp.exp(scaled), scaled)
+
+
+def encode(bounds: Bounds, values: Float[Array, "... d"]) -> Float[Array, "... d"]:
+    """Map ``(..., d)`` values to ``(..., d)`` unit-cube points (:func:`decode`'s inverse).
+
+    Values outside the box map outside ``[0, 1]`` (not clipped).
+    """
+    scaled = jnp.where(bounds.log, jnp.log(jnp.maximum(values, 1e-300)), values)
+    return (scaled - bounds.low) / (bounds.high - bounds.low)
 
 
 @dataclass(frozen=True)
@@ -108,11 +144,12 @@ class Box:
         """The ``d`` dimension names, in order."""
         return tuple(d.name for d in self.dims)
 
-    def _scaled_bounds(self) -> tuple[Array, Array, Array]:
-        log = jnp.array([d.log for d in self.dims])
-        low = jnp.array([math.log(d.low) if d.log else d.low for d in self.dims])
-        high = jnp.array([math.log(d.high) if d.log else d.high for d in self.dims])
-        return low, high, log
+    def bounds(self) -> Bounds:
+        """The bounds as float32 ``(d,)`` arrays (NumPy, so they may be passed to a compiled
+        function as traced arguments or closed over as constants)."""
+        low = np.array([math.log(d.low) if d.log else d.low for d in self.dims], np.float32)
+        high = np.array([math.log(d.high) if d.log else d.high for d in self.dims], np.float32)
+        return Bounds(low, high, np.array([d.log for d in self.dims]))
 
     def decode(self, unit: Float[Array, "... d"]) -> Float[Array, "... d"]:
         """Map ``(..., d)`` unit-cube points (clipped to ``[0, 1]``) to ``(..., d)`` values.
@@ -121,9 +158,7 @@ class Box:
             ValueError: the last axis is not of size ``d``.
         """
         self._check_last_axis(unit)
-        low, high, log = self._scaled_bounds()
-        scaled = low + jnp.clip(unit, 0.0, 1.0) * (high - low)
-        return jnp.where(log, jnp.exp(scaled), scaled)
+        return decode(self.bounds(), unit)
 
     def encode(self, values: Float[Array, "... d"]) -> Float[Array, "... d"]:
         """Map ``(..., d)`` values to ``(..., d)`` unit-cube points (:meth:`decode`'s inverse).
@@ -131,9 +166,7 @@ class Box:
         Values outside the box map outside ``[0, 1]`` (not clipped).
         """
         self._check_last_axis(values)
-        low, high, log = self._scaled_bounds()
-        scaled = jnp.where(log, jnp.log(jnp.maximum(values, 1e-300)), values)
-        return (scaled - low) / (high - low)
+        return encode(self.bounds(), values)
 
     def _check_last_axis(self, points: Array) -> None:
         shape = jnp.shape(points)

@@ -2,9 +2,9 @@
 checked before anything compiles, and its search space as traced arrays.
 
 In :class:`~amppi.spaces.Box` and :class:`~amppi.envs.Task` the ranges are static Python
-floats; :class:`_TracedTask` decodes with ``(d,)`` bound arrays passed as arguments (the
-same arithmetic as ``Box.decode``, checked in ``tests/test_tune.py``), so a new range
-does not recompile.
+floats; :class:`_TracedTask` decodes with the :class:`~amppi.spaces.Bounds` pytree passed
+as an argument (``Box.decode`` is :func:`amppi.spaces.decode` of the box's own bounds, the
+same function), so a new range does not recompile.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from jaxtyping import Array, Float
 
 from amppi import envs
 from amppi.envs.base import Env, Task
+from amppi.spaces import Bounds, Box
 
 __all__ = ["as_task"]
 
@@ -238,48 +239,37 @@ def as_task(system: str | Task | Env, **fields: Any) -> Task:
     return task
 
 
-class _TracedBox(NamedTuple):
-    """The search space with its bounds as arrays: ``Box.decode``'s arithmetic, traced."""
+@dataclass(frozen=True, eq=False)
+class _GivenBounds(Box):
+    """A box's dimensions (names, order) decoded with ``given`` bounds instead of its own."""
 
-    low: Float[Array, " d"]  # log(low) on a log-scaled dimension, as Box scales it
-    high: Float[Array, " d"]
-    log: tuple[bool, ...]
+    given: Bounds | None = None
 
-    @property
-    def ndim(self) -> int:
-        return len(self.log)
-
-    def decode(self, unit: Float[Array, "... d"]) -> Float[Array, "... d"]:
-        scaled = self.low + jnp.clip(unit, 0.0, 1.0) * (self.high - self.low)
-        return jnp.where(jnp.array(self.log), jnp.exp(scaled), scaled)
+    def bounds(self) -> Bounds:
+        return self.given
 
 
 class _Values(NamedTuple):
     """What :func:`tune` passes to the compiled run as arguments instead of constants."""
 
-    low: Float[Array, " d"]
-    high: Float[Array, " d"]
+    bounds: Bounds  # (d,) arrays
     true_theta: Float[Array, " P"]
 
 
 @dataclass(frozen=True, eq=False)
 class _TracedTask(Task):
-    """A task whose search space and true theta are traced arrays (built inside a trace)."""
+    """A task whose search bounds and true theta are traced arrays (built inside a trace)."""
 
     values: _Values | None = None
-    log: tuple[bool, ...] = ()
 
     @property
-    def space(self) -> _TracedBox:  # type: ignore[override]
-        return _TracedBox(self.values.low, self.values.high, self.log)
+    def space(self) -> Box:
+        return _GivenBounds(super().space.dims, self.values.bounds)
 
 
 def _values(task: Task) -> _Values:
-    """The traced part of ``task``: its space's (scaled) bounds and its true theta."""
-    dims = task.space.dims
-    scaled = [(math.log(d.low), math.log(d.high)) if d.log else (d.low, d.high) for d in dims]
-    low, high = (np.array(column, np.float32) for column in zip(*scaled, strict=True))
-    return _Values(low, high, np.asarray(task.true_theta, np.float32))
+    """The traced part of ``task``: its space's bounds and its true theta."""
+    return _Values(task.space.bounds(), np.asarray(task.true_theta, np.float32))
 
 
 def _static_part(task: Task) -> Task:
