@@ -4,8 +4,9 @@ Importing it sets the XLA flags the CPU needs (:mod:`amppi.xla_flags`), so impor
 before JAX's first computation.
 
 ``amppi.tune(system, methods, ...)`` runs that tuning on one system in one call
-(:func:`amppi.tuning.tune`; its result types live in :mod:`amppi.tuning`). It is
-imported on first use, so ``import amppi`` stays cheap.
+(:func:`amppi.tuning.tune`; its result types live in :mod:`amppi.tuning`);
+``amppi.tune_host(evaluate, system, methods, ...)`` tunes where g is a Python function
+(a simulator JAX cannot trace). They are imported on first use, so ``import amppi`` stays cheap.
 """
 
 from amppi import xla_flags as _xla_flags
@@ -15,12 +16,12 @@ _xla_flags.configure_on_import()
 
 #: The package version (``pyproject.toml``'s).
 __version__ = "0.1.0"
-__all__ = ["__version__", "tune"]
+__all__ = ["__version__", "tune", "tune_host"]
 
 
 def __getattr__(name: str):
-    if name == "tune":
-        from amppi.tuning import tune
+    if name in ("tune", "tune_host"):
+        from amppi import tuning
 
-        return tune
+        return getattr(tuning, name)
     raise AttributeError(f"module 'amppi' has no attribute {name!r}")

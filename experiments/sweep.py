@@ -63,8 +63,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from amppi import multi_device  # noqa: E402
-from amppi.loop import RunResult, make_chunked_run  # noqa: E402
-from amppi.optim import registry as optim  # noqa: E402
+from amppi.loop import RunResult  # noqa: E402
+from amppi.tuning.builder import RunPlan, resolve_methods  # noqa: E402
+from amppi.tuning.progress import Progress, run_label  # noqa: E402
 from experiments import (  # noqa: E402
     cell_groups,
     checkpoint,
@@ -98,53 +99,7 @@ class TimeBudgetReached(Exception):
     """The sweep stopped between chunks: the next one would have crossed ``--time-budget``."""
 
 
-class _Progress:
-    """A tqdm bar (with its ETA) fed by the scan's per-iteration host callback.
-
-    ``finished[t]`` is the run time, in seconds, at which iteration ``t`` finished:
-    time spent running chunks, summed over every process that worked on the run
-    (compilation and checkpoint writes excluded).
-    """
-
-    def __init__(self, total: int, label: str, enabled: bool):
-        from tqdm import tqdm
-
-        self.finished = np.full(total, np.nan)
-        self.bar = tqdm(total=total, desc=label, disable=not enabled, file=sys.stderr)
-        self.offset = 0.0
-        self.start = time.perf_counter()
-
-    guard: watchdog.StallWatchdog | None = None  # beaten on every finished iteration
-
-    def resume(self, elapsed: np.ndarray) -> None:
-        """Take over the finish times of the iterations already done; start the clock."""
-        done = len(elapsed)
-        self.finished[:done] = elapsed
-        self.bar.n = self.bar.last_print_n = done
-        self.bar.refresh()
-        self.restart(float(elapsed[-1]) if done else 0.0)
-
-    def restart(self, offset: float) -> None:
-        """Start the clock at ``offset`` run seconds (after compilation); the ETA afresh."""
-        self.offset = offset
-        self.bar.reset(total=self.bar.total)
-        self.bar.update(int(np.sum(np.isfinite(self.finished))))
-        self.start = time.perf_counter()
-
-    def now(self) -> float:
-        return self.offset + time.perf_counter() - self.start
-
-    def __call__(self, t) -> None:
-        if self.guard is not None:
-            self.guard.beat()
-        now = self.now()
-        for index in np.atleast_1d(np.asarray(t)):
-            if np.isnan(self.finished[index]):
-                self.finished[index] = now
-                self.bar.update(1)
-
-    def close(self) -> None:
-        self.bar.close()
+_Progress = Progress  # the run's reporter (amppi.tuning.progress)
 
 
 class _Budget:
@@ -213,23 +168,24 @@ def _host(tree, count: int):
     return jax.device_get(jax.tree.map(lambda leaf: leaf[:count], tree))
 
 
-def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str], progress: _Progress):
-    """The :class:`~amppi.loop.ChunkedRun` of ``methods`` in lock-step on ``system``."""
-    task = config.task(system)
-    optimisers = [
-        optim.make(m, task.space.ndim, config.evaluations(), **config.factory_options(m))
-        for m in methods
-    ]
-    return make_chunked_run(
-        task,
-        optimisers,
-        [optim.NAMES.index(m) for m in methods],
+def run_plan(config: SweepConfig, methods: Sequence[str]) -> RunPlan:
+    """The :class:`~amppi.tuning.builder.RunPlan` of ``methods`` under ``config``: the
+    builder ``amppi.tune`` uses too, so both construct optimisers and check the initial
+    design by one rule."""
+    options = {m: config.method_options(m) for m in methods}
+    return RunPlan(
+        resolve_methods(list(methods), options),
         config.iterations,
-        config.eval_config(),
-        progress,
         config.num_initial,
         config.initial_design,
         config.batch,
+    )
+
+
+def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str], progress: Progress):
+    """The :class:`~amppi.loop.ChunkedRun` of ``methods`` in lock-step on ``system``."""
+    return run_plan(config, methods).chunked_run(
+        config.task(system), config.eval_config(), progress
     )
 
 
@@ -257,24 +213,23 @@ def _write_cells(
                 )
 
 
-def _start(chunks, mesh, keys, count: int, progress: _Progress, save: Callable) -> tuple:
+def _start(chunks, mesh, keys, count: int, progress: Progress, save: Callable) -> tuple:
     """A fresh group: compile ``init``, evaluate the shared initial design, checkpoint it.
 
     ``keys`` are the sharded (possibly padded) seed keys, of which ``count`` are real.
 
     Returns:
-        ``(carry, host history, elapsed seconds per iteration, compile seconds)``.
+        ``(carry, host history, elapsed seconds per iteration)``.
     """
-    start = time.perf_counter()
-    init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(keys).compile()
-    compile_s = time.perf_counter() - start
-    progress.restart(0.0)
+    with progress.compiling():
+        init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(keys).compile()
+    progress.run_clock()
     carry, design = init(keys)
     history = _host(design, count)
-    progress.finished[: chunks.design_size] = progress.now()
+    progress(np.arange(chunks.design_size), history.g)
     elapsed = progress.finished[: chunks.design_size].copy()
     save(carry, history, elapsed)
-    return carry, history, elapsed, compile_s
+    return carry, history, elapsed
 
 
 def run_group(
@@ -309,9 +264,8 @@ def run_group(
         if manifest is None
         else (tuple(manifest["methods"]), tuple(manifest["seeds"]))
     )
-    batch = f", {config.batch} candidates per iteration" if config.batch > 1 else ""
-    label = f"{group.system} ({len(methods)} methods x {len(seeds)} seeds{batch})"
-    progress = _Progress(config.iterations, label, config.progress)
+    label = run_label(group.system, len(methods), len(seeds), config.batch)
+    progress = Progress(config.iterations, label, config.progress)
     chunks = _chunked_run(config, group.system, methods, progress)
     mesh = multi_device.local_mesh()
     seed_keys = jnp.stack([jax.random.key(s) for s in seeds])
@@ -332,26 +286,25 @@ def run_group(
         )
 
     if manifest is None:
-        carry, history, elapsed, compile_s = _start(chunks, mesh, keys, len(seeds), progress, save)
+        carry, history, elapsed = _start(chunks, mesh, keys, len(seeds), progress, save)
         resumed_at = 0.0
         budget.ran_a_chunk |= chunks.design_size > 0
     else:
         template, _ = jax.eval_shape(jax.vmap(chunks.init), seed_keys)
         host_carry, history, elapsed, _ = checkpoint.load(path, template)
         carry = multi_device.shard_batch(host_carry, mesh)
-        compile_s = 0.0
         resumed_at = float(elapsed[-1]) if len(elapsed) else 0.0
-    pause = time.perf_counter()
+        progress.resume(elapsed)
     done = len(elapsed)
     sizes = _chunk_sizes(config.iterations - done, config.chunk_iterations)
-    compiled = {
-        n: jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
-        .lower(carry)
-        .compile()
-        for n in sorted(set(sizes))
-    }
-    compile_s += time.perf_counter() - pause
-    progress.resume(elapsed)
+    with progress.compiling():
+        compiled = {
+            n: jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
+            .lower(carry)
+            .compile()
+            for n in sorted(set(sizes))
+        }
+    progress.start()
     if on_stall is not None and config.stall_timeout > 0:
         progress.guard = watchdog.StallWatchdog(config.stall_timeout, on_stall).start()
     rate = None  # the slowest seconds per iteration of this group's chunks so far
@@ -378,6 +331,7 @@ def run_group(
             progress.guard.stop()
         progress.close()
     run_s = progress.now() - resumed_at
+    compile_s = progress.compile_s
     _write_cells(config, group, out_dir, methods, seeds, history, elapsed)
     resume.remove_checkpoint(out_dir, path)
     return {
@@ -410,6 +364,12 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
     cells = cell_groups.cells(config)
     resume.check_finished_cells(config, out_dir)  # before spending compute
     groups = plan_groups(config, out_dir, executors.GROUPING[config.executor])
+    if not groups and config.progress:
+        print(
+            f"{out_dir}: found the run complete (all {len(cells)} cells finished); "
+            "nothing to compute, rewriting its outputs",
+            file=sys.stderr,
+        )
     # tqdm bars in Ray workers would interleave in the driver's log: it shows one bar of cells
     worker_config = (
         config if config.executor == "local" else dataclasses.replace(config, progress=False)
@@ -451,7 +411,7 @@ def main(argv: list[str] | None = None) -> None:
         f"device: {jax.default_backend()} {[d.device_kind for d in jax.devices()]}", file=sys.stderr
     )
     try:
-        run_sweep(config, on_stall=functools.partial(watchdog.restart_sweep, argv))
+        rows = run_sweep(config, on_stall=functools.partial(watchdog.restart_sweep, argv))
     except result_rows.ResultsError as error:
         sys.exit(f"error: {error}")
     except TimeBudgetReached as stop:
@@ -461,7 +421,32 @@ def main(argv: list[str] | None = None) -> None:
             file=sys.stderr,
         )
         sys.exit(EXIT_TIME_BUDGET)
-    print(f"results.csv, {', '.join(report.OUTPUTS)} in {config.out}", file=sys.stderr)
+    print(summary(rows, config.out))
+
+
+def summary(rows: Sequence[dict], out: str) -> str:
+    """The sweep's closing lines (stdout): where its outputs are, each method's best g.
+
+    Per system, each method's best g over its seeds and iterations, and the mean over
+    seeds of each seed's best; methods in the order of the rows.
+    """
+    lines = [f"results in {out}: results.csv, {', '.join(report.OUTPUTS)}, manifest.json"]
+    best: dict[tuple[str, str], dict[int, float]] = {}
+    for row in rows:
+        g = row["g"]
+        per_seed = best.setdefault((row["system"], row["method"]), {})
+        if np.isfinite(g):
+            per_seed[row["seed"]] = max(per_seed.get(row["seed"], -np.inf), g)
+    for (system, method), per_seed in best.items():
+        if per_seed:
+            values = list(per_seed.values())
+            lines.append(
+                f"  {system} {method}: best g {max(values):.6g} (mean of each seed's best "
+                f"{np.mean(values):.6g} over {len(values)} seed{'s' if len(values) != 1 else ''})"
+            )
+        else:
+            lines.append(f"  {system} {method}: no finite g")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

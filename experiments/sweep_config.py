@@ -15,6 +15,7 @@ from amppi import envs
 from amppi.envs.base import Task
 from amppi.loop import INITIAL_DESIGNS, EvalConfig, design_size, evaluations
 from amppi.optim import registry as optim
+from amppi.tuning.builder import check_design
 from experiments import cell_groups, executors
 
 __all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "SweepConfig"]
@@ -113,11 +114,14 @@ def _check_design(config: SweepConfig) -> None:
         )
     if isinstance(config.num_initial, bool) or not isinstance(config.num_initial, int):
         raise ValueError(f"--num-initial must be an integer >= 0, got {config.num_initial!r}")
-    if config.num_initial < 0 or config.design_size() > config.iterations:
+    if config.num_initial < 0:
+        raise ValueError(f"--num-initial must be an integer >= 0, got {config.num_initial!r}")
+    try:  # the rule amppi.tune follows too
+        check_design(config.num_initial, config.initial_design, config.iterations)
+    except ValueError as error:
         raise ValueError(
-            f"--num-initial must be between 0 and --iterations ({config.iterations}), "
-            f"got {config.num_initial}"
-        )
+            f"--num-initial {config.num_initial} with --iterations {config.iterations}: {error}"
+        ) from None
 
 
 @dataclass(frozen=True)

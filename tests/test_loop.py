@@ -139,7 +139,7 @@ def test_the_progress_callback_waits_for_the_iteration_s_evaluation():
     task = make("pendulum")
     config = EvalConfig(num_samples=4, horizon=2, num_episodes=1, episode_length=2)
     optimisers = [registry.make("random", 4, 2), registry.make("random", 4, 2)]
-    chunks = make_chunked_run(task, optimisers, [0, 1], 2, config, on_iteration=lambda t: None)
+    chunks = make_chunked_run(task, optimisers, [0, 1], 2, config, on_iteration=lambda t, g: None)
     carry, _ = chunks.init(jax.random.key(0))
     jaxpr = jax.make_jaxpr(lambda c: chunks.advance(c, 2))(carry)
     (scan,) = [e for e in jaxpr.eqns if e.primitive.name == "scan"]

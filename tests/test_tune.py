@@ -179,8 +179,69 @@ def test_the_traced_space_decodes_as_the_task_does(system):
     traced = tuning._TracedTask(
         **{f.name: getattr(task, f.name) for f in dataclasses.fields(task)},
         values=tuning._values(task),
-        log=tuple(d.log for d in task.space.dims),
     )
     for ours, theirs in zip(traced.decode(x), task.decode(x), strict=True):
         for a, b in zip(ours, theirs, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-5)
+
+
+def test_the_initial_design_must_fit_the_iterations_by_the_sweep_s_rule():
+    with pytest.raises(ValueError, match=r"num_initial=5 points takes 5 iterations, more than "):
+        amppi.tune("pendulum", "random", iterations=3)
+
+
+def test_progress_shows_compiling_then_one_final_line_with_counts_and_best_g():
+    import io
+
+    from amppi.tuning.progress import Progress, run_label
+
+    assert run_label("pendulum", 1, 1) == "pendulum (1 method x 1 seed)"
+    assert run_label("pendulum", 2, 3, 4).startswith("pendulum (2 methods x 3 seeds, 4 cand")
+    times = iter([0.0, 5.0, 5.0, 6.0, 7.0, 8.0, 8.0])  # compile 0-5 s, then runs
+    stream = io.StringIO()
+    progress = Progress(3, "run", True, clock=lambda: next(times), stream=stream)
+    with progress.compiling():
+        pass
+    progress.start()
+    progress(np.array([0, 0]), np.array([[-3.0, np.nan], [-1.0, -2.0]]))  # two seeds
+    progress(1, np.array([-5.0]))
+    progress(2, np.array([-4.0]))
+    line = progress.close()
+    assert progress.compile_s == 5.0 and progress.done == 3
+    np.testing.assert_array_equal(progress.finished, [1.0, 2.0, 3.0])
+    assert line == "run: 3/3 iterations, run 3.0 s, compile 5.0 s, best g -1"
+    assert stream.getvalue().startswith("run: compiling\n")
+    assert stream.getvalue().count(line) == 1 and progress.close() == ""
+
+
+def test_tune_host_asks_what_tune_asks_and_takes_a_python_g():
+    """random's asks ignore g: the host loop must ask tune's points with tune's keys."""
+    sizes = dict(num_samples=4, horizon=3, episode_length=5, num_episodes=1)
+    compiled = amppi.tune(
+        "pendulum", "random", iterations=3, seeds=2, num_initial=1, progress=False, **sizes
+    )
+    calls = []
+
+    def evaluate(phi, psi):  # a plain Python g: no JAX in it
+        calls.append((phi, psi))
+        return -abs(float(phi.temperature) - 1.0) - float(np.sum(psi.mean))
+
+    host = amppi.tune_host(
+        evaluate, "pendulum", "random", iterations=3, seeds=2, num_initial=1, progress=False
+    )
+    np.testing.assert_array_equal(host.history.x, compiled.history.x)
+    assert host.history.g.shape == (1, 2, 3) and len(calls) == 2 * 3
+    assert isinstance(calls[0][0].temperature, float) and calls[0][1].mean.shape == (1,)
+    best = host.best["random"]
+    assert best.g == np.max(host.history.g) and np.isnan(host.history.g_std).all()
+    with pytest.raises(ValueError, match=r"evaluate\(phi, psi\) must return a number"):
+        amppi.tune_host(
+            lambda phi, psi: "bad",
+            "pendulum",
+            "random",
+            iterations=1,
+            num_initial=0,
+            progress=False,
+        )
+    with pytest.raises(ValueError, match="num_initial=5 points takes 5 iterations"):
+        amppi.tune_host(evaluate, "pendulum", "random", iterations=2)

@@ -25,11 +25,14 @@ __all__ = [
     "INITIAL_DESIGNS",
     "RunCarry",
     "RunResult",
+    "RunSteps",
     "concatenate",
     "design_size",
     "evaluations",
     "make_chunked_run",
     "make_run",
+    "make_steps",
+    "worst_index",
 ]
 
 
@@ -121,13 +124,92 @@ def concatenate(histories: Sequence[RunResult], axis: int = 1) -> RunResult:
     return jax.tree.map(lambda *parts: jnp.concatenate(parts, axis=axis), *histories)
 
 
+class RunSteps(NamedTuple):
+    """The optimisers' side of Algorithm 3 as pure functions, without g (jit each; vmap
+    them over seeds). :func:`make_chunked_run` composes them with g inside one scan; a
+    host loop (:func:`amppi.tune_host`) calls them around a Python evaluation.
+
+    Attributes:
+        start: ``start(key) -> carry``: the optimisers' initial states, no design told.
+        design_points: ``design_points(key) -> (num_initial, d)``: the seed's initial
+            design, drawn from ``fold_in(key, DESIGN_STREAM)``.
+        tell_design: ``tell_design(carry, x (told, d), g (told,)) -> carry``: the told
+            design points given to every optimiser; the carry is then at iteration ``told``.
+        ask: ``ask(carry) -> (x (methods, q, d), carry)``: every method's candidates of
+            iteration ``carry.iteration``; the carry holds the states after asking.
+        tell: ``tell(carry, x (methods, q, d), g (methods, q)) -> carry``: their values
+            told; the carry is at the next iteration.
+    """
+
+    start: Callable[[Array], RunCarry]
+    design_points: Callable[[Array], Float[Array, "num_initial d"]]
+    tell_design: Callable[[RunCarry, Array, Array], RunCarry]
+    ask: Callable[[RunCarry], tuple[Float[Array, "methods q d"], RunCarry]]
+    tell: Callable[[RunCarry, Array, Array], RunCarry]
+
+
+def worst_index(g: Float[Array, " n"]) -> Int[Array, ""]:
+    """The index of the lowest finite g (the first if none is finite): the ``worst`` design."""
+    return jnp.argmin(jnp.where(jnp.isfinite(g), g, jnp.inf))
+
+
+def make_steps(
+    optimisers: Sequence[Optimiser],
+    method_ids: Sequence[int],
+    dim: int,
+    num_initial: int = 0,
+    initial_design: str = "uniform",
+    batch: int = 1,
+) -> RunSteps:
+    """The :class:`RunSteps` of ``optimisers`` in lock-step (see :func:`make_chunked_run`
+    for the keys, the initial design and ``batch``)."""
+    ids = tuple(int(i) for i in method_ids)
+    told_count = design_size(num_initial, initial_design)
+
+    def tell_all(opt: Optimiser, state, x, g):
+        return jax.lax.scan(lambda s, xg: (opt.tell(s, *xg), None), state, (x, g))[0]
+
+    def start(key: Array) -> RunCarry:
+        eval_key, methods_key = jax.random.split(key)
+        init_keys, ask_keys = zip(
+            *(jax.random.split(jax.random.fold_in(methods_key, i)) for i in ids), strict=True
+        )
+        states = tuple(opt.init(k) for opt, k in zip(optimisers, init_keys, strict=True))
+        return RunCarry(states, jnp.stack(ask_keys), eval_key, jnp.zeros((), jnp.int32))
+
+    def design_points(key: Array) -> Array:
+        return jax.random.uniform(jax.random.fold_in(key, DESIGN_STREAM), (num_initial, dim))
+
+    def tell_design(carry: RunCarry, x: Array, g: Array) -> RunCarry:
+        states = tuple(tell_all(o, s, x, g) for o, s in zip(optimisers, carry.states, strict=True))
+        return carry._replace(states=states, iteration=jnp.asarray(told_count, jnp.int32))
+
+    def ask(carry: RunCarry) -> tuple[Array, RunCarry]:
+        t = carry.iteration
+        asked = [
+            ask_batch(opt, jax.random.fold_in(carry.ask_keys[m], t), s, batch)
+            for m, (opt, s) in enumerate(zip(optimisers, carry.states, strict=True))
+        ]
+        xs = jnp.stack([x for x, _ in asked])
+        return xs, carry._replace(states=tuple(s for _, s in asked))
+
+    def tell(carry: RunCarry, xs: Array, g: Array) -> RunCarry:
+        states = tuple(
+            tell_batch(opt, s, x, gm)
+            for opt, s, x, gm in zip(optimisers, carry.states, xs, g, strict=True)
+        )
+        return carry._replace(states=states, iteration=carry.iteration + 1)
+
+    return RunSteps(start, design_points, tell_design, ask, tell)
+
+
 def make_chunked_run(
     task: Task,
     optimisers: Sequence[Optimiser],
     method_ids: Sequence[int],
     iterations: int,
     config: EvalConfig = TASK_SIZES,
-    on_iteration: Callable[[Array], None] | None = None,
+    on_iteration: Callable[[Array, Array], None] | None = None,
     num_initial: int = 0,
     initial_design: str = "uniform",
     batch: int = 1,
@@ -162,11 +244,12 @@ def make_chunked_run(
         iterations: n, the iterations of the run, the design's included (with
             ``batch`` 1, the evaluations per optimiser).
         config: evaluation sizes (defaults: the task's).
-        on_iteration: optional host callback given the iteration index after each
-            iteration (progress bars, timestamps); it is a ``jax.debug.callback``
-            that takes the iteration's g as an operand, so that XLA, which orders
-            side effects only by data, calls it once g is computed (a callback of
-            ``t`` alone may run at the iteration's start).
+        on_iteration: optional host callback ``on_iteration(t, g)`` given the iteration
+            index ``()`` and its values ``(methods, q)`` after each iteration (batched
+            under vmap: ``(seeds,)`` and ``(seeds, methods, q)``), e.g. a
+            :class:`amppi.tuning.progress.Progress`; it is a ``jax.debug.callback``
+            with g as an operand, so that XLA, which orders side effects only by data,
+            calls it once g is computed.
             The initial design's iterations do not call it.
         num_initial, initial_design: one initial design per seed for every method
             (above); ``0``: none, each optimiser starts alone.
@@ -200,7 +283,7 @@ def make_chunked_run(
             f"the initial design takes {told_count} iterations, more than iterations={iterations}"
         )
     evaluate = make_evaluate(task, config.resolve(task))
-    ids = tuple(int(i) for i in method_ids)
+    steps = make_steps(optimisers, method_ids, task.space.ndim, num_initial, initial_design, batch)
     dim = task.space.ndim
 
     def evaluate_unit(key: Array, x: Float[Array, " d"]):
@@ -211,28 +294,19 @@ def make_chunked_run(
 
     def evaluate_design(key: Array, eval_key: Array) -> RunResult:
         """The told design points and their values, ``(told_count, ...)``."""
-        points = jax.random.uniform(jax.random.fold_in(key, DESIGN_STREAM), (num_initial, dim))
+        points = steps.design_points(key)
         if initial_design == "uniform":
             keys = jax.vmap(lambda t: jax.random.fold_in(eval_key, t))(jnp.arange(num_initial))
             return jax.vmap(evaluate_unit)(keys, points)
         evaluated = jax.vmap(evaluate_unit, in_axes=(None, 0))(
             jax.random.fold_in(eval_key, 0), points
         )
-        worst = jnp.argmin(jnp.where(jnp.isfinite(evaluated.g), evaluated.g, jnp.inf))
-        return jax.tree.map(lambda a: a[worst][None], evaluated)
-
-    def tell_all(opt: Optimiser, state, told: RunResult):
-        return jax.lax.scan(lambda s, xg: (opt.tell(s, *xg), None), state, (told.x, told.g))[0]
+        return jax.tree.map(lambda a: a[worst_index(evaluated.g)][None], evaluated)
 
     def init(key: Array) -> tuple[RunCarry, RunResult]:
-        eval_key, methods_key = jax.random.split(key)
-        init_keys, ask_keys = zip(
-            *(jax.random.split(jax.random.fold_in(methods_key, i)) for i in ids), strict=True
-        )
-        states = tuple(opt.init(k) for opt, k in zip(optimisers, init_keys, strict=True))
-        carry = RunCarry(states, jnp.stack(ask_keys), eval_key, jnp.zeros((), jnp.int32))
+        carry = steps.start(key)
+        m = len(optimisers)
         if told_count == 0:
-            m = len(ids)
             no_rows = RunResult(
                 jnp.zeros((m, 0, dim)),
                 jnp.zeros((m, 0)),
@@ -241,19 +315,14 @@ def make_chunked_run(
                 jnp.zeros((m, 0), jnp.int32),
             )
             return carry, no_rows
-        told = evaluate_design(key, eval_key)
-        states = tuple(tell_all(o, s, told) for o, s in zip(optimisers, states, strict=True))
-        carry = carry._replace(states=states, iteration=jnp.asarray(told_count, jnp.int32))
-        return carry, jax.tree.map(lambda a: jnp.broadcast_to(a, (len(ids), *a.shape)), told)
+        told = evaluate_design(key, carry.eval_key)
+        carry = steps.tell_design(carry, told.x, told.g)
+        return carry, jax.tree.map(lambda a: jnp.broadcast_to(a, (m, *a.shape)), told)
 
     def advance(carry: RunCarry, n: int) -> tuple[RunCarry, RunResult]:
         def iteration(carry: RunCarry, _):
             t = carry.iteration
-            asked = [
-                ask_batch(opt, jax.random.fold_in(carry.ask_keys[m], t), s, batch)
-                for m, (opt, s) in enumerate(zip(optimisers, carry.states, strict=True))
-            ]
-            xs = jnp.stack([x for x, _ in asked])  # (methods, q, d)
+            xs, asked = steps.ask(carry)  # (methods, q, d)
             round_key = jax.random.fold_in(carry.eval_key, t)
             if batch == 1:
                 evaluated = jax.vmap(evaluate_unit, in_axes=(None, 0))(round_key, xs[:, 0])
@@ -262,13 +331,10 @@ def make_chunked_run(
                 keys = jax.vmap(lambda j: jax.random.fold_in(round_key, j))(jnp.arange(batch))
                 per_method = jax.vmap(evaluate_unit)  # over the q candidates and their keys
                 evaluated = jax.vmap(per_method, in_axes=(None, 0))(keys, xs)
-            states = tuple(
-                tell_batch(opt, s, x, gm)
-                for opt, (x, s), gm in zip(optimisers, asked, evaluated.g, strict=True)
-            )
+            carry = steps.tell(asked, xs, evaluated.g)
             if on_iteration is not None:  # g as an operand: XLA may not call it before g
-                jax.debug.callback(lambda t, _: on_iteration(t), t, evaluated.g)
-            return carry._replace(states=states, iteration=t + 1), evaluated
+                jax.debug.callback(on_iteration, t, evaluated.g)
+            return carry, evaluated
 
         carry, history = jax.lax.scan(iteration, carry, None, length=n)  # (n, methods, q)
         rows = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # (methods, n, q)

@@ -83,8 +83,12 @@ def test_corrupt_cell_is_reported_not_dropped(tmp_path):
         (["--batch", "0"], "--batch must be an integer >= 1, got 0"),
         (["--batch", "2.5"], "argument --batch: invalid int value: '2.5'"),
         (["--time-budget", "-1"], "--time-budget must be > 0 seconds"),
-        (["--iterations", "4"], "--num-initial must be between 0 and --iterations (4), got 5"),
-        (["--num-initial", "-1"], "--num-initial must be between 0 and --iterations"),
+        (
+            ["--iterations", "4"],
+            "--num-initial 5 with --iterations 4: the initial design of num_initial=5 points "
+            "takes 5 iterations, more than iterations=4",
+        ),
+        (["--num-initial", "-1"], "--num-initial must be an integer >= 0"),
         (["--set", "random.num_initial=2"], "set its size with --num-initial"),
         (["--initial-design", "best"], "invalid choice: 'best'"),
         (

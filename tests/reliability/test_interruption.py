@@ -53,19 +53,19 @@ DRIVER = textwrap.dedent(
     elif moment == "mid-chunk":  # inside the chunk of iteration 2, after its first iteration
         import numpy as np
         progress = sweep._Progress.__call__
-        def killed(self, t):
+        def killed(self, t, *rest):
             if 2 in np.atleast_1d(np.asarray(t)):
                 die()
-            progress(self, t)
+            progress(self, t, *rest)
         sweep._Progress.__call__ = killed
     elif moment == "stall":  # the compiled run hangs in iteration 1, as jaxlib's CPU runtime can
         import time
         import numpy as np
         progress = sweep._Progress.__call__
-        def stuck(self, t):
+        def stuck(self, t, *rest):
             if 1 in np.atleast_1d(np.asarray(t)):
                 time.sleep(600)
-            progress(self, t)
+            progress(self, t, *rest)
         sweep._Progress.__call__ = stuck
     sweep.main(argv)
     """
