@@ -19,7 +19,13 @@ def load(name: str):
 
 def test_every_example_has_a_test():
     scripts = {p.stem for p in EXAMPLES.glob("*.py")}
-    assert scripts == {"own_system_cartpole", "gym_pendulum", "own_optimiser", "minimize"}
+    assert scripts == {
+        "own_system_cartpole",
+        "gym_pendulum",
+        "gym_pendulum_host",
+        "own_optimiser",
+        "minimize",
+    }
 
 
 def test_own_system_cartpole():
@@ -43,6 +49,16 @@ def test_gym_pendulum_model_matches_gym():
     for run in (outcome["tuned"], outcome["untuned"]):
         assert run["model_error"] < 1e-4 and run["reward_error"] < 1e-4  # state/action mapping
         assert np.isfinite(run["return"]) and run["return"] < 0
+
+
+def test_gym_pendulum_host_tunes_through_a_python_g():
+    example = load("gym_pendulum_host")
+    argv = ["--method", "random", "--iterations", "2", "--num-initial", "1", *TINY]
+    result = example.main(argv)
+    assert result.methods == ("random",) and result.history.g.shape == (1, 1, 2)
+    g = result.history.g[0, 0]
+    assert np.all(np.isfinite(g)) and np.all(g < 0)  # gym's reward is a cost
+    assert result.best["random"].g == np.max(g)
 
 
 def test_own_optimiser_asks_near_its_best_point():
