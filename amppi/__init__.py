@@ -20,8 +20,12 @@ __all__ = ["__version__", "tune", "tune_host"]
 
 
 def __getattr__(name: str):
-    if name in ("tune", "tune_host"):
-        from amppi import tuning
+    if name == "tune":
+        from amppi.tuning import tune
 
-        return getattr(tuning, name)
+        return tune
+    if name == "tune_host":
+        from amppi.tuning import tune_host
+
+        return tune_host
     raise AttributeError(f"module 'amppi' has no attribute {name!r}")

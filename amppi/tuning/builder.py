@@ -191,6 +191,7 @@ class RunPlan:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """The methods' names, in order."""
         return tuple(m.name for m in self.methods)
 
     @property

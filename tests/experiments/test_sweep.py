@@ -143,3 +143,21 @@ def test_a_system_option_builds_its_task_and_enters_the_settings_record():
     records = [resume.settings(c, "panda_reach", ("random",)) for c in (ours, storm)]
     assert records[0]["system_options"] == {} and records[1]["system_options"] == {"cost": "storm"}
     assert records[0]["solver"] is None  # the Panda is kinematic: no MJX solver
+
+
+def test_the_closing_summary_names_the_folder_and_each_method_s_best_g():
+    from experiments.sweep import summary
+
+    rows = [
+        {"system": "pendulum", "method": m, "seed": s, "g": g}
+        for m, s, g in [
+            ("random", 0, -5.0),
+            ("random", 0, -3.0),
+            ("random", 1, -4.0),
+            ("bore-mlp", 0, float("nan")),
+        ]
+    ]
+    text = summary(rows, "runs/x").splitlines()
+    assert text[0].startswith("results in runs/x: results.csv, ")
+    assert text[1] == "  pendulum random: best g -3 (mean of each seed's best -3.5 over 2 seeds)"
+    assert text[2] == "  pendulum bore-mlp: no finite g"
