@@ -186,3 +186,27 @@ def test_a_batch_of_q_evaluates_q_distinct_candidates_per_method_in_one_call():
     assert np.all(np.isfinite(np.asarray(rows.g)))
     with pytest.raises(ValueError, match="batch must be an int >= 1, got 0"):
         make_chunked_run(task, optimisers, [0, 1], 4, config, batch=0)
+
+
+def test_the_run_pretrains_the_paper_gp_once_before_its_design_and_leaves_others_alone():
+    task = make("pendulum")
+    config = EvalConfig(num_samples=4, horizon=3, num_episodes=1, episode_length=5)
+    fast = dict(
+        pretrain_points=12,
+        fit_restarts=1,
+        fit_steps=5,
+        acq_samples=32,
+        acq_restarts=1,
+        acq_steps=2,
+        num_initial=2,
+    )
+    optimisers = [
+        registry.make("gp-homo", task.space.ndim, 4, **fast),
+        registry.make("random", task.space.ndim, 4, num_initial=2),
+    ]
+    run = make_chunked_run(task, optimisers, (3, 0), iterations=4, config=config, num_initial=2)
+    carry, design = run.init(jax.random.key(0))
+    assert bool(carry.states[0].pretrained)  # fitted on the 12 points, held fixed
+    assert design.g.shape == (2, 2)  # the pre-collected points are not history rows
+    carry, history = run.advance(carry, 2)
+    assert bool(carry.states[0].pretrained) and np.all(np.isfinite(history.g))

@@ -19,6 +19,7 @@ from amppi.envs.base import Task
 from amppi.loop.objective import TASK_SIZES, EvalConfig, make_evaluate
 from amppi.optim.base import Optimiser, check_int
 from amppi.optim.batch import ask_batch, tell_batch
+from amppi.optim.pretraining import pretrain_states
 
 __all__ = [
     "ChunkedRun",
@@ -220,6 +221,12 @@ def make_chunked_run(
     with ``sum(n_i) = iterations - design_size``, gives bit for bit the history of
     :func:`make_run`'s ``run``: iteration ``t``'s keys depend only on ``t`` and the carry.
 
+    Optimisers that fit their model once on pre-collected points (``Optimiser.pretrain``:
+    the paper's GP-BO, Sec. 5.2) get them in ``init``, before the initial design:
+    :func:`amppi.optim.pretraining.pretrain_states` draws and evaluates them in one batched
+    call from a stream of the run key nothing else uses; they are not iterations of the
+    run and not in its history.
+
     The initial design (``num_initial > 0``) is one per seed, the same for every method:
     ``num_initial`` uniform points of ``[0, 1]^d`` drawn from ``fold_in(key,
     DESIGN_STREAM)`` (so independent of which methods run), evaluated once in one
@@ -305,6 +312,17 @@ def make_chunked_run(
 
     def init(key: Array) -> tuple[RunCarry, RunResult]:
         carry = steps.start(key)
+        # The pre-collected points of optimisers that fit their model once (the paper's
+        # GP-BO): evaluated in one batched call, not iterations of the run.
+        states, _ = pretrain_states(
+            key,
+            optimisers,
+            method_ids,
+            carry.states,
+            lambda keys, x: jax.vmap(evaluate_unit)(keys, x).g,
+            dim,
+        )
+        carry = carry._replace(states=states)
         m = len(optimisers)
         if told_count == 0:
             no_rows = RunResult(
