@@ -83,7 +83,7 @@ import time
 from collections.abc import Callable, Sequence
 from importlib import metadata
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 xla_flags.configure()
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from amppi import xla_flags  # noqa: E402
+from amppi.runtime import xla_flags  # noqa: E402
 
 xla_flags.configure()
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 xla_flags.configure()
 

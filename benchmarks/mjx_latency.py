@@ -18,7 +18,7 @@ import argparse
 import os
 import time
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 xla_flags.configure()
 

@@ -43,7 +43,7 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 xla_flags.configure()
 

@@ -33,7 +33,7 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 xla_flags.configure()
 

@@ -35,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

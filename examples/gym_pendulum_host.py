@@ -15,20 +15,16 @@ from __future__ import annotations
 
 import argparse
 
-from amppi import xla_flags
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-xla_flags.configure()  # before JAX starts
-
-import gymnasium as gym  # noqa: E402
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import amppi  # noqa: E402
-from amppi.control import MPPIParams  # noqa: E402
-from amppi.distributions import GammaParams  # noqa: E402
-from amppi.envs import make  # noqa: E402
-from amppi.loop import make_controller  # noqa: E402
+import amppi
+from amppi.control import MPPIParams
+from amppi.distributions import GammaParams
+from amppi.envs import make
+from amppi.loop import make_controller
 
 
 def to_state(observation: np.ndarray) -> np.ndarray:

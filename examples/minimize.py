@@ -14,13 +14,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from amppi import xla_flags
+import numpy as np
 
-xla_flags.configure()  # before JAX starts
-
-import numpy as np  # noqa: E402
-
-from amppi.optim import OptimizeResult, minimize  # noqa: E402
+from amppi.optim import OptimizeResult, minimize
 
 BRANIN_MINIMUM = 0.397887
 BRANIN_BOUNDS = [(-5.0, 10.0), (0.0, 15.0)]

@@ -16,15 +16,11 @@ from __future__ import annotations
 
 import argparse
 
-from amppi import xla_flags
+import jax
+import jax.numpy as jnp
 
-xla_flags.configure()  # before JAX starts
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
-import amppi  # noqa: E402
-from amppi.optim.base import (  # noqa: E402
+import amppi
+from amppi.optim.base import (
     Observations,
     Optimiser,
     check_sizes,

@@ -16,15 +16,11 @@ from __future__ import annotations
 
 import argparse
 
-from amppi import xla_flags
+import jax
+import jax.numpy as jnp
 
-xla_flags.configure()  # before JAX starts
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
-import amppi  # noqa: E402
-from amppi.envs import Env  # noqa: E402
+import amppi
+from amppi.envs import Env
 
 GRAVITY, CART_MASS, HALF_LENGTH, DT, MAX_FORCE = 9.8, 1.0, 0.5, 0.02, 10.0
 TRUE_POLE_MASS = 0.3

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 xla_flags.configure()
 # MuJoCo chooses its OpenGL backend when first imported: a program that imports mujoco

@@ -54,7 +54,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
-from amppi import xla_flags  # noqa: E402
+from amppi.runtime import xla_flags  # noqa: E402
 
 xla_flags.configure()
 

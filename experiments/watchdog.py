@@ -5,7 +5,7 @@ the 50-iteration, 7-method pendulum sweeps on the 2-core VM, at a random iterati
 the main thread in ``CpuPjRtRawLoadedExecutable::Execute``. The cause found in the GP-BO
 sweeps' hangs (gdb, 2026-12-16; the earlier hangs, with the same main-thread stack, were
 not re-examined): batched LAPACK kernels waiting on XLA's thread pool for chunks that no
-free thread runs. :mod:`amppi.linalg` keeps amppi's own calls out of it; LAPACK calls
+free thread runs. :mod:`amppi.runtime.linalg` keeps amppi's own calls out of it; LAPACK calls
 made by other code (MJX's, a user's) can still hang. A hung XLA call cannot be
 cancelled, but a sweep resumes from its finished work, so the remedy is to start the
 process again:

@@ -2,7 +2,7 @@
 
 import os
 
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 
 xla_flags.configure()  # before JAX starts: MJX on the CPU needs fusion emitters off
 # MuJoCo picks its OpenGL backend when first imported: offscreen rendering

@@ -14,8 +14,9 @@ import jax
 import numpy as np
 import pytest
 
-from amppi import multi_device, xla_flags
+from amppi import multi_device
 from amppi.control import MPPIConfig
+from amppi.runtime import xla_flags
 
 ROOT = Path(__file__).resolve().parent.parent
 

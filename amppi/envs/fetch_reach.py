@@ -59,11 +59,11 @@ steps (100 physics steps) at damping scales 1 / 5 / 20 under ``fast``, Warp agai
 ``mj_step`` at most 1.1e-4 / 6.6e-5 / 2.9e-5 in qpos (2.4e-5 m at the grip), MJX-JAX
 against ``mj_step`` without the term 4.7e-7 / 7.2e-6 / 7.3e-5, while ``mj_step`` with and
 without the term differ by 8.6e-3 / 4.5e-3 / 2.3e-3 (2.0e-3 m at the grip at scale 1):
-the first CPU try's 1.5e-2 between Warp and MJX-JAX is that term, not the solver preset. Warp's "solver iterations limit reached"
-line is the ``fast`` preset's cap of 2 iterations: C MuJoCo stops there too on 14 % of
-physics steps, silently, and never needs more than 2 under the XML's own 100 (so the
-capped and the default trajectories agree exactly; :data:`SOLVERS`);
-:func:`amppi.envs.mjx_common.put_model` switches that warning off.
+the first CPU try's 1.5e-2 between Warp and MJX-JAX is that term, not the solver preset.
+Warp's "solver iterations limit reached" line is the ``fast`` preset's cap of 2
+iterations: C MuJoCo stops there too on 14 % of physics steps, silently, and never needs
+more than 2 under the XML's own 100 (so the capped and the default trajectories agree
+exactly; :data:`SOLVERS`); :func:`amppi.envs.mjx_common.put_model` switches that warning off.
 """
 
 from __future__ import annotations

@@ -46,8 +46,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from amppi import linalg
 from amppi.optim.base import Optimiser, check_int, check_positive, check_sizes, uniform
+from amppi.runtime import linalg
 
 __all__ = [
     "CMAESState",

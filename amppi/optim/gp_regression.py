@@ -47,9 +47,9 @@ from numpyro.infer.autoguide import AutoDelta
 from numpyro.infer.initialization import init_to_value
 from numpyro.optim import optax_to_numpyro
 
-from amppi import linalg
 from amppi.optim.base import Observations, valid_mask
 from amppi.optim.lbfgs import multistart_minimise
+from amppi.runtime import linalg
 
 __all__ = [
     "HYPER_PRIORS",
@@ -601,7 +601,7 @@ def heteroscedastic_model(
         numpyro.factor("hyper_prior", log_prior(lengthscale, signal_var, centre_noise, hyper_prior))
     noise_var = heteroscedastic_noise_var(jnp.concatenate([noise_bias[None], noise_shape]), x)
     # the Gaussian likelihood as a factor, not numpyro's MultivariateNormal: its solves
-    # are jax.scipy's, which can deadlock jaxlib 0.10 on the CPU (amppi.linalg)
+    # are jax.scipy's, which can deadlock jaxlib 0.10 on the CPU (amppi.runtime.linalg)
     post = posterior(x, y, mask, lengthscale, signal_var, noise_var, kernel)
     numpyro.factor("y", log_marginal_likelihood(post, y))
 

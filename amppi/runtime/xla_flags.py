@@ -7,7 +7,7 @@ plugin for jaxlib is installed.
 
 Long CPU runs hung inside jaxlib 0.10.2's runtime. The cause found in the GP-BO sweeps'
 hangs on 2026-12-16 is a deadlock of its batched LAPACK kernels on XLA's thread pool,
-which :mod:`amppi.linalg` avoids (earlier hangs were not re-examined). Before it was
+which :mod:`amppi.runtime.linalg` avoids (earlier hangs were not re-examined). Before it was
 found, turning XNNPACK off (:data:`JAXLIB_0_10_CPU_FLAGS`, set for jaxlib 0.10 only) had
 let 4 of 4 long sweeps finish against 3 of 7; the flags stay so that CPU results keep
 their values.
@@ -97,7 +97,7 @@ def configure_on_import() -> None:
         "amppi was imported after JAX started its CPU backend, so its XLA flags "
         f"({cpu_flags()}) do not apply: MJX systems may run far slower on the CPU. "
         "Import amppi before JAX's first computation, or set XLA_FLAGS yourself "
-        f"(amppi.xla_flags.cpu_flags()); {OPT_OUT}=0 silences this.",
+        f"(amppi.runtime.xla_flags.cpu_flags()); {OPT_OUT}=0 silences this.",
         RuntimeWarning,
         stacklevel=3,
     )

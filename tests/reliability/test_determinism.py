@@ -7,7 +7,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 
 SCRIPT = """
-from amppi import xla_flags
+from amppi.runtime import xla_flags
 xla_flags.configure()
 import jax, numpy as np
 from amppi.envs import make
