@@ -1,4 +1,4 @@
-"""q candidates per iteration on the synthetic problems (issue 19): regret by round and evaluation.
+"""q candidates per iteration on the synthetic problems: regret by round and evaluation.
 
 Run from the repository root::
 

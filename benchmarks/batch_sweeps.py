@@ -1,4 +1,4 @@
-"""Figure 3 of sweeps run at several ``--batch q``, against iterations and seconds (issue 19).
+"""Figure 3 of sweeps run at several ``--batch q``, against iterations and seconds.
 
 Each folder is one ``python -m experiments.sweep --batch q`` run (the same system, methods,
 seeds and iterations; q read from its ``manifest.json``), for example::

@@ -1,5 +1,5 @@
 """Diagnose GP-BO runs seed by seed: fitted hyper-parameters, where the asks go, and the
-acquisition maximiser's quality (issue 16, ``benchmarks/results/optimisers/gp_search.md``).
+acquisition maximiser's quality (``benchmarks/results/optimisers/gp_search.md``).
 
 Run from the repository root::
 

@@ -109,7 +109,7 @@ SOLVERS = {
 """The solver presets: ``"default"`` is the XML's Newton solver (100 iterations, 50 line-search
 steps); ``"fast"`` (:data:`SOLVER`) is the cheapest setting measured to match it.
 
-Chosen by measurement (issue 15). Cost, the sweep's program (9 methods x 10 seeds x 10
+Chosen by measurement. Cost, the sweep's program (9 methods x 10 seeds x 10
 episodes, K = 3, T = 12, batch 3600), one H100, 2026-12-16 (``benchmarks/mjx_solver.py``,
 ``benchmarks/RESULTS.md``): default 184 s per 200-step iteration (3.54 ms per batched
 physics step), 4 / 6 72 s (2.54x), 2 / 4 58 s (3.18x). Closed loop on that run (the same

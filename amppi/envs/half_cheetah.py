@@ -82,7 +82,7 @@ SOLVERS = {
 """The solver presets: ``"default"`` is the XML's Newton solver (100 iterations, 50 line-search
 steps); ``"fast"`` (:data:`SOLVER`) is the cheapest setting measured to match it.
 
-Chosen by measurement (issue 15). Cost, one H200, one batched ``mjx.step`` at the sweep's
+Chosen by measurement. Cost, one H200, one batched ``mjx.step`` at the sweep's
 batch 2310: default 9.46 ms, 4 / 6 1.83 ms, 1 / 4 0.60 ms. C MuJoCo (float64, 30
 random-action trajectories from gym resets, median of the largest ``qpos`` difference from
 the default after 1 / 5 / 15 / 35 control steps): 1 % more mass 1.2e-3 / 3.4e-3 / 1.6e-2 /
@@ -91,7 +91,7 @@ larger model error over one horizon than 1 % mass); 1 / 4 worse. MJX closed loop
 float32, common random numbers, K = 32, T = 5, 8-step episodes x 6, phi = (0.1, 0.3),
 psi = (1, 0.05)): default mean return 2.678 (episode std 0.801); 4 / 6 and 4 / 4 the same
 six returns to 1e-4; 3 / 4 and 3 / 6 mean 2.697, one episode off by 0.11; 2 / 4 mean
-2.763, largest difference 0.43. An earlier session's 20-step episodes (Table 1's K and
+2.763, largest difference 0.43. With 20-step episodes (Table 1's K and
 T, 2 keys x 10 episodes): 11.777 default against 11.732 at 4 / 6 (episode std 4.95).
 So 4 / 4: four iterations are needed (three are not identical in MJX, whatever the line
 search), and a 4-step line search matches where MJX always pays every line-search step.

@@ -421,7 +421,7 @@ def make_gp_homo(
         delta: the UCB balance factor (the paper's 3).
         acquisition: ``"ucb"`` (the paper's) or ``"logei"`` (log expected improvement,
             :func:`log_expected_improvement`; ``delta`` is then unused). Measured on the
-            synthetic benchmarks only (``gp_search.md``, fifth session): with the ``-map``
+            synthetic benchmarks only (``gp_search.md``): with the ``-map``
             options no better than UCB on Branin or Hartmann6, so not a default.
         kernel: ``"se"`` (the paper's squared exponential) or ``"matern52"``.
         hyper_prior: ``"flat"`` (bounded maximum marginal likelihood) or
@@ -451,7 +451,7 @@ def make_gp_homo(
             through a Kumaraswamy CDF whose concentrations are fitted with the kernel's
             hyper-parameters (:func:`~amppi.optim.gp_regression.kumaraswamy_warp`, Snoek et
             al. 2014's input warping). Measured on the synthetic benchmarks only
-            (``gp_search.md``, fifth session, second helper): worse on Hartmann6 and
+            (``gp_search.md``): worse on Hartmann6 and
             Branin with the ``-map`` options, so not a default.
         prior_mean: ``"zero"`` (the paper's) or ``"quadratic"``: the prior mean
             ``m0 - c |x - 1/2|^2`` with ``c > 0`` and ``m0`` fitted with the kernel's
@@ -665,8 +665,8 @@ MAP_OPTIONS = {
     "prior_mean": "quadratic",
 }
 """The options the ``-map`` variants change (see :func:`map_variant`). ``prior_mean`` is
-among them since the confirmatory runs of ``benchmarks/results/optimisers/gp_search.md`` (sixth
-session, 20 fresh paired seeds 10-29, 50 evaluations, a rule written before each run):
+among them since the confirmatory runs of ``benchmarks/results/optimisers/gp_search.md`` (20
+fresh paired seeds 10-29, 50 evaluations, a rule written before each run):
 ``gp-homo-map`` Hartmann6 regret 0.611 -> 0.144 (17 of 20 seeds better, Wilcoxon p 2e-5),
 Branin 0.185 -> 0.110 (10 of 20, p 0.70: not worse); ``gp-hetero-map`` Hartmann6 0.867 ->
 0.130 (20 of 20, p 1e-6), Branin 0.232 -> 0.135 (10 of 20, p 0.6)."""

@@ -158,7 +158,7 @@ def test_quadratic_prior_mean_is_highest_at_the_centre():
 
 
 def test_model_keys_keep_the_old_split_and_a_distinct_roulette_key():
-    # The default options reproduce the points of gp.py before issue 16 only with its split.
+    # The default options reproduce the points of the original gp.py only with its split.
     key = jax.random.key(7)
     keys = [jax.random.key_data(k) for k in gp_bo.model_keys(key)]
     for old, new in zip(jax.random.split(key, 3), keys[:3], strict=True):

@@ -20,7 +20,7 @@ BUDGET, SEEDS = 50, 8
 GP_FAST = dict(fit_restarts=2, fit_steps=30, acq_samples=256, acq_restarts=4, acq_steps=20)
 # The BORE variants keep their defaults. The paper's BORE-MLP (Algorithm 3 as described:
 # multi-start argmax of the classifier, no local screen) does not beat random search here:
-# mean regret 2.64 against 1.09 (sixth session, 2026-12-16); its improved variant
+# mean regret 2.64 against 1.09 (measured 2026-12-16); its improved variant
 # bore-mlp-local, which screens Gaussian perturbations of the best point first, does. The
 # expected failure is strict, so a change that makes the paper's method pass is seen.
 PAPER_BORE_MLP_LOSES = pytest.mark.xfail(
