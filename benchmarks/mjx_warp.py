@@ -168,13 +168,14 @@ def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--out", help="write the machine line and table to this file")
     args = parser.parse_args(argv)
     args.systems = tuple(args.systems.split(","))
-    args.impls = tuple(mjx_common.check_impl(impl) for impl in args.impls.split(","))
     for system in args.systems:
         if system not in PROGRAMS:
             parser.error(f"unknown system {system!r}; valid: {', '.join(SYSTEMS)}")
     for name in ("batch", "steps", "repeats"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} must be >= 1")
+    # Last: "warp" where warp-lang is absent is refused with the install hint.
+    args.impls = tuple(mjx_common.check_impl(impl) for impl in args.impls.split(","))
     return args
 
 
