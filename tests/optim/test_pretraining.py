@@ -102,6 +102,7 @@ def test_pretrain_fit_recovers_a_known_lengthscale():
     assert float(noise_var) < 0.1  # the noise is 1 % of the signal (in standardised units)
 
 
+@pytest.mark.slow  # two GP fits compiled; the loop's wiring is tested in tests/test_loop.py
 def test_pretrain_states_evaluates_once_and_fits_each_method_on_its_rows():
     homo = gp_bo.make_gp_homo(DIM, BUDGET, pretrain_points=8, **SMALL)
     hetero = gp_bo.make_gp_hetero(DIM, BUDGET, pretrain_points=5, svi_steps=20, **SMALL)
