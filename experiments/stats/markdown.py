@@ -102,7 +102,8 @@ def claims_table(
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for c in claims:
         verdict = c.verdict
-        floor = min_attainable_p(min(c.n_ahead, c.n_behind), c.n_behind, paired=c.paired)
+        n = min(c.n_ahead, c.n_behind) if c.paired else c.n_ahead  # pairs, or one side
+        floor = min_attainable_p(n, c.n_behind, paired=c.paired)
         if verdict == "not shown" and floor >= alpha:
             verdict += f" (p < {alpha:g} is out of reach of {c.n_ahead} vs {c.n_behind} seeds)"
         lines.append(
