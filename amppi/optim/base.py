@@ -16,6 +16,9 @@ Shared pieces, composed by the factories so that each file keeps only what is it
   (``init`` empties it, ``tell`` records), around an ``ask`` of its own;
 - :func:`model_or_uniform`: the ask "the model's point once ``ready(state)``, a uniform
   point before", for any state; :func:`enough_valid` is the usual ``ready``;
+- :func:`ranked_or_best`: the recommendation "the told point the model scores highest
+  once ``ready(state)``, the best observed point before" (:func:`best_ranked`,
+  :func:`best_observed`);
 - :func:`forwards_options`: a factory that passes ``**options`` on to another shows
   that one's keyword options in its signature, so ``inspect.signature`` (and
   :func:`amppi.optim.registry.make`) sees every option a name accepts;
@@ -45,6 +48,8 @@ if TYPE_CHECKING:
 __all__ = [
     "Observations",
     "Optimiser",
+    "best_observed",
+    "best_ranked",
     "check_at_most",
     "check_int",
     "check_non_negative",
@@ -56,12 +61,16 @@ __all__ = [
     "forwards_options",
     "model_or_uniform",
     "observing",
+    "ranked_or_best",
     "record",
     "uniform",
     "valid_mask",
 ]
 
 OptState = Any
+
+#: The type of ``Optimiser.recommend``: ``recommend(key, state) -> (d,) point``.
+Recommend = Callable[[Array, OptState], Float[Array, " d"]]
 
 
 class Optimiser(NamedTuple):
@@ -80,6 +89,17 @@ class Optimiser(NamedTuple):
             pre-collected evaluations the optimiser fits on once, before its first ask,
             and that fit (``None``: none); a loop gives them with
             :func:`amppi.optim.pretraining.pretrain_states`.
+        recommend: optional ``recommend(key, state) -> x`` ``(d,)``: the model-ranked
+            final choice, beside the best observed point. Among the points told so far
+            with a finite ``g``, the one the optimiser's own model ranks best, the model
+            fitted on everything told exactly as its next ask would fit it (the same
+            options, the same gamma or quantile at the current count, the same
+            hyper-parameter handling, a held pretrained fit included; given the key of
+            an ask, the very fit that ask makes). Until the model is ready (the ask's own
+            rule) it is the best observed finite point; with no finite point told, NaN.
+            Pure and jittable; the state is not changed. Each factory documents what its
+            model ranks by (CMA-ES's is its distribution mean, not necessarily a told
+            point). ``None``: the optimiser has no model (random search).
 
     Build one by name with :func:`amppi.optim.make`, or write your own around
     :func:`observing` (``examples/own_optimiser.py``).
@@ -99,6 +119,7 @@ class Optimiser(NamedTuple):
     tell: Callable[[OptState, Float[Array, " d"], Float[Array, ""]], OptState]
     ask_batch: Callable[[Array, OptState, int], tuple[Float[Array, "q d"], OptState]] | None = None
     pretrain: Pretraining | None = None
+    recommend: Callable[[Array, OptState], Float[Array, " d"]] | None = None
 
 
 class Observations(NamedTuple):
@@ -201,19 +222,22 @@ def observing(
     dim: int,
     budget: int,
     ask: Callable[[Array, Observations], tuple[Float[Array, " d"], Observations]],
+    *,
+    recommend: Recommend | None = None,
 ) -> Optimiser:
     """An optimiser whose state is the :class:`Observations` buffer, around its own ``ask``.
 
     ``init`` returns an empty buffer of capacity ``budget`` (the key is unused) and
     ``tell`` records ``(x, g)``; ``ask(key, obs) -> (x, obs)`` is the factory's, ``x``
-    ``(dim,)`` in ``[0, 1]^dim`` (an example: :class:`Optimiser`'s).
+    ``(dim,)`` in ``[0, 1]^dim`` (an example: :class:`Optimiser`'s); so is the optional
+    ``recommend(key, obs) -> x`` (``Optimiser.recommend``; :func:`ranked_or_best`).
     """
 
     def init(key: Array) -> Observations:
         del key
         return empty_observations(budget, dim)
 
-    return Optimiser(init, ask, record)
+    return Optimiser(init, ask, record, recommend=recommend)
 
 
 def model_or_uniform(
@@ -237,6 +261,64 @@ def model_or_uniform(
         )
 
     return ask
+
+
+def best_ranked(obs: Observations, score: Float[Array, " capacity"]) -> Float[Array, " d"]:
+    """The told point with a finite ``g`` whose ``score`` is largest.
+
+    Ties in ``score`` (and rows whose score is NaN, which rank as ``-inf``) go to the
+    larger ``g``, then to the earlier row; so a score that is ``-inf`` or NaN on every
+    valid row gives :func:`best_observed`.
+
+    Args:
+        obs: the buffer.
+        score: ``(capacity,)`` a model's score of each row (larger is better); only the
+            valid rows (:func:`valid_mask`) are read.
+
+    Returns:
+        ``(d,)`` that row's point; NaN while no told point has a finite ``g``.
+    """
+    valid = valid_mask(obs)
+    score = jnp.where(valid & ~jnp.isnan(score), score, -jnp.inf)
+    top = valid & (score == jnp.max(jnp.where(valid, score, -jnp.inf)))
+    row = jnp.argmax(jnp.where(top, obs.g, -jnp.inf))
+    return jnp.where(jnp.any(valid), obs.x[row], jnp.nan)
+
+
+def best_observed(obs: Observations) -> Float[Array, " d"]:
+    """The told point with the largest finite ``g`` (the earliest on ties), ``(d,)``; NaN
+    while none is finite."""
+    return best_ranked(obs, jnp.zeros_like(obs.g))
+
+
+def ranked_or_best(
+    ready: Callable[[OptState], Bool[Array, ""]],
+    score: Callable[[Array, OptState], Float[Array, " capacity"]],
+    observations: Callable[[OptState], Observations] = lambda state: state,
+) -> Recommend:
+    """The recommendation "the told point ``score`` ranks best once ``ready(state)``, else
+    the best observed point" (``Optimiser.recommend``).
+
+    Args:
+        ready: the ask's own rule for using its model.
+        score: ``score(key, state) -> (capacity,)`` the model's score of every row of the
+            buffer (larger is better), fitted as the ask fits it; called only when ready
+            (outside ``vmap``).
+        observations: where the state keeps its :class:`Observations`.
+
+    Returns:
+        ``recommend(key, state) -> (d,)`` (:func:`best_ranked`, :func:`best_observed`).
+    """
+
+    def recommend(key: Array, state: OptState) -> Float[Array, " d"]:
+        obs = observations(state)
+        return jax.lax.cond(
+            ready(state),
+            lambda: best_ranked(obs, score(key, state)),
+            lambda: best_observed(obs),
+        )
+
+    return recommend
 
 
 def enough_valid(min_valid: int) -> Callable[[Observations], Bool[Array, ""]]:

@@ -14,6 +14,13 @@ points (uniform points it asks for, or a design told before the first ask):
    (Eq. (max_acquisition)), found by a multi-start search; ``pi ~ gamma r_gamma`` is the
    gamma-relative density ratio (Eq. (relativeratio)).
 
+The model-ranked final choice (``Optimiser.recommend``): the classifier fitted as the
+next ask would fit it (the gamma of the point being asked, ``t = count + 1``), and the
+told point with a finite ``g`` it scores highest (the MLP's logit, the forest's ``pi``;
+ties to the larger ``g``); the best observed point until the ask would use the model
+(past the initial design, with a positive and a negative label; ``random_rate``'s coin is
+an exploration choice of the ask, not part of that rule).
+
 Failed (non-finite) observations never enter the quantile or the labels. While the
 valid observations do not hold both a positive and a negative label (for instance all
 evaluations failed), ``ask`` falls back to a uniform random point.
@@ -66,6 +73,7 @@ from amppi.optim.base import (
     check_sizes,
     forwards_options,
     observing,
+    ranked_or_best,
     uniform,
     valid_mask,
 )
@@ -94,10 +102,14 @@ class Classifier(NamedTuple):
             on the masked rows.
         propose: ``propose(key, params, incumbents (k, d)) -> x (d,)``, an approximate
             ``argmax_x pi(x)`` over the unit cube, searched near the incumbents too.
+        score: optional ``score(params, x (m, d)) -> (m,)``, increasing in ``pi(x)``
+            (uncapped), by which ``Optimiser.recommend`` ranks the told points
+            (``None``: the optimiser has no ``recommend``).
     """
 
     fit: Callable[[Array, Array, Array, Array], Any]
     propose: Callable[[Array, Any, Array], Array]
+    score: Callable[[Any, Array], Array] | None = None
 
 
 def gamma_schedule(
@@ -240,7 +252,9 @@ def make_bore(
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` whose state is the
-        :class:`~amppi.optim.base.Observations` buffer.
+        :class:`~amppi.optim.base.Observations` buffer; its ``recommend`` (when the
+        classifier has a ``score``) is the told point the classifier, fitted with the
+        key ``ask`` would fit it with, scores highest (module docstring).
     """
     check_sizes(dim, budget, num_initial)
     _check_bore_options(gamma_start, gamma_end, gamma, num_incumbents, min_distance, random_rate)
@@ -255,10 +269,14 @@ def make_bore(
             gamma_t = jnp.asarray(gamma, jnp.float32)
         return mask, labels(state.g, mask, upper_quantile(state.g, mask, gamma_t))
 
+    def model_ready(state: Observations, mask: Array, z: Array) -> Bool[Array, ""]:
+        """Past the initial design, with a positive and a negative label."""
+        return (state.count >= num_initial) & jnp.any(z) & jnp.any(mask & ~z)
+
     def ask(key: Array, state: Observations) -> tuple[Float[Array, " d"], Observations]:
         random_key, fit_key, propose_key, fill_key, explore_key = jax.random.split(key, 5)
         mask, z = current_labels(state)
-        use_model = (state.count >= num_initial) & jnp.any(z) & jnp.any(mask & ~z)
+        use_model = model_ready(state, mask, z)
         if random_rate > 0:
             use_model &= ~jax.random.bernoulli(explore_key, random_rate)
         random_point = uniform(random_key, dim)
@@ -273,8 +291,19 @@ def make_bore(
             x = jnp.where(use_model & _near_duplicate(state, x, min_distance), random_point, x)
         return x, state
 
+    def ready(state: Observations) -> Bool[Array, ""]:
+        return model_ready(state, *current_labels(state))
+
+    def score(key: Array, state: Observations) -> Float[Array, " n"]:
+        """The classifier ``ask(key, state)`` fits, scoring every told point."""
+        _, fit_key, _, _, _ = jax.random.split(key, 5)
+        mask, z = current_labels(state)
+        params = classifier.fit(fit_key, state.x, z.astype(state.x.dtype), mask)
+        return classifier.score(params, state.x)
+
+    recommend = None if classifier.score is None else ranked_or_best(ready, score)
     # the liar: pending points labelled negative
-    return with_batch_rule(observing(dim, budget, ask), batch_rule)
+    return with_batch_rule(observing(dim, budget, ask, recommend=recommend), batch_rule)
 
 
 def _mlp_classifier(net: MLPConfig, search: GradientConfig) -> Classifier:
@@ -284,6 +313,7 @@ def _mlp_classifier(net: MLPConfig, search: GradientConfig) -> Classifier:
         propose=lambda key, params, incumbents: maximise_by_gradient(
             key, search, lambda x: mlp_logit(net, params, x), incumbents
         ),
+        score=lambda params, x: mlp_logit(net, params, x),
     )
 
 
@@ -294,6 +324,7 @@ def _forest_classifier(forest: ForestConfig, search: EvolutionConfig) -> Classif
         propose=lambda key, params, incumbents: maximise_by_evolution(
             key, search, lambda x: forest_probability(params, x), incumbents
         ),
+        score=forest_probability,
     )
 
 

@@ -34,6 +34,13 @@ it asks for, or points the caller tells before any ask) are a design, not a gene
 they enter no ranking, and the mean moves to the best of them with a finite ``g`` (it
 stays at the centre while none is finite). Sampling starts from there with ``sigma0``.
 With ``N = 0`` (the default) the first generation is sampled around the centre.
+
+The model-ranked final choice (``Optimiser.recommend``) is the distribution mean,
+clipped to ``[0, 1]^d``: CMA-ES keeps no history, and its mean is its estimate of the
+optimum. It is not necessarily a told point: after a generation's update it is the
+weighted recombination of the steps; before the first update it is the centre (``N =
+0``) or the best finite design point told so far (the best observed point, as the other
+methods fall back to before their model is ready), the centre while none is finite.
 """
 
 from __future__ import annotations
@@ -55,6 +62,7 @@ __all__ = [
     "initial_state",
     "make_cmaes",
     "mirror",
+    "recommend_mean",
     "sample",
     "strategy_parameters",
     "tell_design",
@@ -231,6 +239,13 @@ def update(params: StrategyParameters, state: CMAESState) -> CMAESState:
     )
 
 
+def recommend_mean(key: Array, state: CMAESState) -> Float[Array, " d"]:
+    """``Optimiser.recommend``: the ``(d,)`` distribution mean clipped to the cube (the
+    key is unused; module docstring)."""
+    del key
+    return jnp.clip(state.mean, 0.0, 1.0)
+
+
 def tell_generation(
     params: StrategyParameters, state: CMAESState, x: Float[Array, " d"], g: Float[Array, ""]
 ) -> CMAESState:
@@ -295,7 +310,9 @@ def make_cmaes(
         sigma0: initial step size on the unit cube, ``> 0``.
 
     Returns:
-        An :class:`~amppi.optim.base.Optimiser` over :class:`CMAESState`.
+        An :class:`~amppi.optim.base.Optimiser` over :class:`CMAESState`; its
+        ``recommend`` is :func:`recommend_mean`, the distribution mean, which is not
+        necessarily a told point.
     """
     check_sizes(dim, budget, num_initial)
     check_int("popsize", popsize, 2)
@@ -310,7 +327,7 @@ def make_cmaes(
         return tell_generation(params, state, x, g)
 
     if num_initial == 0:
-        return Optimiser(init, sample, tell)
+        return Optimiser(init, sample, tell, recommend=recommend_mean)
 
     def in_design(state: CMAESState) -> Array:
         return state.design_told < num_initial
@@ -327,4 +344,4 @@ def make_cmaes(
             in_design(state), lambda: tell_design(state, x, g), lambda: tell(state, x, g)
         )
 
-    return Optimiser(init, ask_with_design, tell_with_design)
+    return Optimiser(init, ask_with_design, tell_with_design, recommend=recommend_mean)

@@ -23,6 +23,12 @@ points are known; uniform points before) does:
    scrambled Sobol set) are scored; L-BFGS (:func:`amppi.optim.lbfgs.maximise_on_cube`)
    starts from the best observed point and from ``acq_restarts - 1`` of the scored
    points (the best ones, or the best and a roulette draw by ``exp(acq - max acq)``).
+
+The model-ranked final choice (``Optimiser.recommend``) makes step 1 as the next ask
+would (the same keys given the same key, the held pretrained fit or ``refit``'s rule,
+the same standardisation) and returns the told point with a finite ``g`` whose posterior
+mean of ``g`` is largest: the latent function's mean, the prior mean included, not the
+acquisition; the best observed point until the ask would use the GP.
 """
 
 from __future__ import annotations
@@ -44,6 +50,7 @@ from amppi.optim.base import (
     Optimiser,
     check_sizes,
     empty_observations,
+    ranked_or_best,
     record,
     uniform,
     valid_mask,
@@ -304,8 +311,14 @@ def _make_gp(
             fitted=jnp.asarray(True), pretrained=jnp.asarray(True), target=target
         )
 
-    def model_ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
-        key_fit, key_svi, key_raw, key_starts = model_keys(key)
+    def fit_and_condition(
+        key_fit: Array, key_svi: Array, state: GPState
+    ) -> tuple[GPState, Posterior, Float[Array, " n"], Bool[Array, " n"]]:
+        """Step 1 of a model ask: ``(state after the fit, posterior, y (n,), mask (n,))``.
+
+        The hyper-parameters are held (pretrained), refitted or kept as the options say;
+        ``y`` are the standardised targets of the told points, ``mask`` the valid rows.
+        """
         x = state.obs.x
         if pretrained_mode and state.target is not None:  # the pre-collected moments, if any
             own = target_scale(state.obs.g, valid_mask(state.obs))
@@ -325,14 +338,27 @@ def _make_gp(
             state = fit()
         else:
             state = jax.lax.cond(jnp.asarray(state.fitted), lambda: state, fit)
-        post = model.condition(x, y, mask, state)
+        return state, model.condition(x, y, mask, state), y, mask
+
+    def latent(
+        post: Posterior, state: GPState, points: Float[Array, "m d"]
+    ) -> tuple[Float[Array, " m"], Float[Array, " m"]]:
+        """Posterior mean (the prior mean included) and variance of the latent function
+        at ``(m, d)`` points, in standardised units."""
+        mean, var = predict(post, model.warp(points, state), kernel)
+        if model.mean is not None:
+            mean = mean + model.mean(points, state)
+        return mean, var
+
+    def model_ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
+        key_fit, key_svi, key_raw, key_starts = model_keys(key)
+        x = state.obs.x
+        state, post, y, mask = fit_and_condition(key_fit, key_svi, state)
 
         best = jnp.argmax(jnp.where(mask, y, -jnp.inf))
 
         def acq(points):
-            mean, var = predict(post, model.warp(points, state), kernel)
-            if model.mean is not None:
-                mean = mean + model.mean(points, state)
+            mean, var = latent(post, state, points)
             if acquisition == "logei":
                 return log_expected_improvement(mean, var, y[best])
             return mean + delta * jnp.sqrt(var)
@@ -352,22 +378,35 @@ def _make_gp(
             point = acq_margin + (1.0 - 2.0 * acq_margin) * point
         return point, state
 
-    def ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
-        key_random, key_model = jax.random.split(key)
+    def ready(state: GPState) -> Bool[Array, ""]:
+        """``max(num_initial, 2)`` valid points, or ``max(num_initial, 1)`` once pretrained."""
         needed = min_valid
         if pretrained_mode:
             needed = jnp.where(state.pretrained, min_valid_pretrained, min_valid)
+        return jnp.sum(valid_mask(state.obs)) >= needed
+
+    def ask(key: Array, state: GPState) -> tuple[Float[Array, " d"], GPState]:
+        key_random, key_model = jax.random.split(key)
         return jax.lax.cond(
-            jnp.sum(valid_mask(state.obs)) >= needed,
+            ready(state),
             lambda: model_ask(key_model, state),
             lambda: (uniform(key_random, dim), state),
         )
+
+    def posterior_mean(key: Array, state: GPState) -> Float[Array, " n"]:
+        """The posterior mean at every told point, fitted as ``ask(key, state)`` fits."""
+        _, key_model = jax.random.split(key)
+        key_fit, key_svi, _, _ = model_keys(key_model)
+        state, post, _, _ = fit_and_condition(key_fit, key_svi, state)
+        return latent(post, state, state.obs.x)[0]
 
     def tell(state: GPState, x: Float[Array, " d"], g: Float[Array, ""]) -> GPState:
         return state._replace(obs=record(state.obs, x, g))
 
     pretraining = Pretraining(pretrain_points, pretrain) if pretrained_mode else None
-    opt = Optimiser(init, ask, tell, pretrain=pretraining)  # a batch: the constant liar
+    recommend = ranked_or_best(ready, posterior_mean, lambda state: state.obs)
+    opt = Optimiser(init, ask, tell, pretrain=pretraining, recommend=recommend)
+    # a batch: the constant liar
     return opt._replace(ask_batch=constant_liar(opt, lambda state: state.obs))
 
 
@@ -466,7 +505,9 @@ def make_gp_homo(
             go to the smaller box's faces instead; not a default.
 
     Returns:
-        An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`.
+        An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`; its ``recommend``
+        is the told point of largest posterior mean, fitted as the next ask would fit
+        (module docstring).
     """
     _check_fit_options(kernel, hyper_prior, fit_restarts, fit_steps)
     _check_choice("input_warp", input_warp, INPUT_WARPS)
@@ -589,7 +630,9 @@ def make_gp_hetero(
             on the synthetic benchmarks), not ``gp-hetero``'s (the paper's zero mean).
 
     Returns:
-        An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`.
+        An :class:`~amppi.optim.base.Optimiser` over :class:`GPState`; its ``recommend``
+        is the told point of largest posterior mean, fitted as the next ask would fit
+        (module docstring).
     """
     _check_fit_options(kernel, hyper_prior, fit_restarts, fit_steps)
     _check_choice("prior_mean", prior_mean, PRIOR_MEANS)

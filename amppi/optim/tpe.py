@@ -15,6 +15,11 @@ group of ``m`` points (the Scott-like rule of Optuna's multivariate TPE; Falkner
 2018 and Watanabe 2023 study this multivariate variant). ``num_candidates`` points are
 drawn from ``a`` and the one maximising the density ratio ``r_0(x) = a(x) / b(x)`` of the
 paper's Eq. (ratio) is asked; expected improvement grows with it (Bergstra et al. 2011).
+
+The model-ranked final choice (``Optimiser.recommend``) is the told point with a finite
+``g`` whose ratio ``a(x) / b(x)``, from the groups the next ask would split, is largest
+(ties to the larger ``g``); the best observed point until the ask would use the
+estimators. It draws nothing, so its key is unused.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from amppi.optim.base import (
     enough_valid,
     model_or_uniform,
     observing,
+    ranked_or_best,
     valid_mask,
 )
 from amppi.optim.batch import with_batch_rule
@@ -181,20 +187,34 @@ def make_tpe(
 
     Returns:
         An :class:`~amppi.optim.base.Optimiser` whose state is the
-        :class:`~amppi.optim.base.Observations` buffer.
+        :class:`~amppi.optim.base.Observations` buffer; its ``recommend`` is the told
+        point of largest density ratio (module docstring).
     """
     check_sizes(dim, budget, num_initial)
     check_probability("gamma", gamma)
     check_int("num_candidates", num_candidates, 1)
     check_positive("prior_weight", prior_weight)
 
+    def log_ratio(
+        points: Float[Array, "m d"], obs: Observations, good: Array, bad: Array
+    ) -> Float[Array, " m"]:
+        """``log a(x) - log b(x)`` at ``(m, d)`` points, for the groups ``good``, ``bad``."""
+        return parzen_log_pdf(points, obs.x, good, prior_weight) - parzen_log_pdf(
+            points, obs.x, bad, prior_weight
+        )
+
     def model_ask(key: Array, obs: Observations) -> tuple[Float[Array, " d"], Observations]:
         good, bad = split(obs, gamma)
         candidates = sample_parzen(key, num_candidates, obs.x, good, prior_weight)
-        score = parzen_log_pdf(candidates, obs.x, good, prior_weight) - parzen_log_pdf(
-            candidates, obs.x, bad, prior_weight
-        )
+        score = log_ratio(candidates, obs, good, bad)
         return candidates[jnp.argmax(score)], obs
 
-    ask = model_or_uniform(dim, enough_valid(max(num_initial, 2)), model_ask)
-    return with_batch_rule(observing(dim, budget, ask), batch_rule)
+    def told_log_ratio(key: Array, obs: Observations) -> Float[Array, " n"]:
+        """The next ask's ``log a(x) - log b(x)`` at every told point."""
+        del key
+        return log_ratio(obs.x, obs, *split(obs, gamma))
+
+    ready = enough_valid(max(num_initial, 2))
+    ask = model_or_uniform(dim, ready, model_ask)
+    recommend = ranked_or_best(ready, told_log_ratio)
+    return with_batch_rule(observing(dim, budget, ask, recommend=recommend), batch_rule)
