@@ -16,14 +16,14 @@ from amppi.optim import registry as optim
 from experiments import executors
 from experiments.sweep_config import DEFAULT_METHODS, EXIT_TIME_BUDGET, SweepConfig
 
-__all__ = ["FLAGS", "parse_args"]
+__all__ = ["FLAGS", "parse_args", "parse_option"]
 
 
 def _names(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in text.split(",") if part.strip())
 
 
-def _option(text: str) -> tuple[str, str, object]:
+def parse_option(text: str) -> tuple[str, str, object]:
     head, sep, value = text.partition("=")
     method, dot, key = head.partition(".")
     if not (sep and dot and method and key):
@@ -79,7 +79,7 @@ FLAGS: tuple[tuple[str, dict], ...] = (
         "--set",
         dict(
             dest="options",
-            type=_option,
+            type=parse_option,
             action="append",
             default=[],
             metavar="METHOD.KEY=VALUE",
@@ -90,7 +90,7 @@ FLAGS: tuple[tuple[str, dict], ...] = (
         "--system-option",
         dict(
             dest="system_options",
-            type=_option,
+            type=parse_option,
             action="append",
             default=[],
             metavar="SYSTEM.KEY=VALUE",

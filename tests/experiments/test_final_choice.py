@@ -74,3 +74,67 @@ def test_the_table_ranks_methods_by_the_fresh_mean_and_pairs_the_seeds() -> None
     assert body[1].startswith("| tpe | 6 | -95.0 [")
     assert body[1].endswith("| -70.0 | 0.016 |")  # ahead on 6 of 6 pairs: 2^-6
     assert "re-evaluated on 100 fresh episodes" in text
+
+
+TINY_SWEEP = (
+    "--systems pendulum --methods random,tpe,cmaes --seeds 2 --iterations 8 --num-initial 3 "
+    "--num-episodes 2 --num-samples 4 --horizon 3 --episode-length 6 --no-progress"
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    from experiments import sweep
+
+    out = tmp_path_factory.mktemp("sweep")
+    sweep.main([*TINY_SWEEP.split(), "--out", str(out)])
+    return out
+
+
+def test_the_model_ranked_choice_is_what_the_runs_own_final_state_recommends(tiny_sweep) -> None:
+    """Rebuilding the states from the history (init keys, rows told in order) gives the
+    states the run itself ended with: the same recommendation, seed by seed."""
+    import jax
+
+    from experiments import result_rows
+    from experiments.sweep import run_plan
+
+    rows = result_rows.read_results(tiny_sweep / "results.csv")
+    config = json.loads((tiny_sweep / "manifest.json").read_text())["config"]
+    ranked = final_choice.model_ranked(rows, config)
+    assert {m for _, m, _ in ranked} == {"tpe", "cmaes"}  # random search has no model
+
+    sweep_config = final_choice._sweep_config(config)
+    plan = run_plan(sweep_config, ["cmaes", "random", "tpe"])
+    task = sweep_config.task("pendulum")
+    run = plan.chunked_run(task, sweep_config.eval_config())
+    optimisers = plan.optimisers(task.space.ndim)
+    for seed in (0, 1):
+        key = jax.random.key(seed)
+        carry, _ = run.init(key)
+        carry, _ = run.advance(carry, run.iterations - run.design_size)
+        base = jax.random.fold_in(key, final_choice.RECOMMEND_STREAM)
+        for i, method in enumerate(plan.names):
+            if optimisers[i].recommend is None:
+                continue
+            own = optimisers[i].recommend(
+                jax.random.fold_in(base, plan.methods[i].stream), carry.states[i]
+            )
+            assert np.asarray(own) == pytest.approx(ranked[("pendulum", method, seed)]["x"])
+    for seed in (0, 1):  # TPE ranks the told points: its choice is one, with its observed g
+        assert np.isfinite(ranked[("pendulum", "tpe", seed)]["g"])
+
+
+def test_the_command_writes_both_choices(tiny_sweep, tmp_path) -> None:
+    final_choice.main([str(tiny_sweep), "--episodes", "3", "--out", str(tmp_path)])
+    import csv
+
+    with open(tmp_path / "final_choice.csv") as f:
+        written = list(csv.DictReader(f))
+    kinds = {(r["choice"], r["method"]) for r in written}
+    assert {("best_observed", m) for m in ("random", "tpe", "cmaes")} <= kinds
+    assert {("model_ranked", "tpe"), ("model_ranked", "cmaes")} <= kinds
+    assert ("model_ranked", "random") not in kinds
+    text = (tmp_path / "final_choice.md").read_text()
+    assert "pendulum: best observed point" in text
+    assert "pendulum: the point its model ranks best" in text
