@@ -7,7 +7,7 @@
 # benchmarks/device/warp_parts.sh has come), then the Half-Cheetah checkpoint, resumed.
 set -u
 lease=/tmp/lease runs=/tmp/lease/runs
-head=807dd1261b83 mjx=06d7e7af1b66
+head=0ac935e5a7a6 mjx=06d7e7af1b66
 export PYTHONUNBUFFERED=1 JAX_CACHE_DIR=$lease/jax_cache
 job() {  # job NAME CODE COMMAND...
   local name=$1 code=$lease/snap/$2; shift 2
