@@ -10,6 +10,8 @@ best method, the paper's section 5.4 claims).
 
 ``--against evaluation`` draws Figure 3 against evaluations instead of iterations (they
 differ for sweeps run with ``--batch Q``, which evaluate Q candidates per iteration).
+``--without FOLDER=METHODS`` leaves those methods' rows of one folder out, so that a
+method rerun in another folder (e.g. GP-BO under the paper's protocol) replaces them.
 """
 
 from __future__ import annotations
@@ -22,27 +24,73 @@ from pathlib import Path
 
 from experiments import plots, result_rows, stats
 
-__all__ = ["OUTPUTS", "main", "read_sweeps", "source", "write_outputs"]
+__all__ = ["OUTPUTS", "add_without_argument", "main", "read_sweeps", "source", "write_outputs"]
 
 OUTPUTS = ("figure3.png", "table2.md", "stats.md")
 
 
-def source(path: Path, rows: int) -> str:
-    """How ``stats.md`` names a results file it read: its path, rows and SHA-256 prefix."""
+def source(path: Path, rows: int, without: Sequence[str] = ()) -> str:
+    """How ``stats.md`` names a results file it read: its path, rows and SHA-256 prefix
+    (and the methods left out of it)."""
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
-    return f"`{path}` ({rows} rows, sha256 {digest})"
+    left_out = f", without {', '.join(sorted(without))}" if without else ""
+    return f"`{path}` ({rows} rows, sha256 {digest}{left_out})"
 
 
-def read_sweeps(folders: Sequence[Path]) -> tuple[list[dict], list[str]]:
+def _without(text: str) -> tuple[Path, frozenset[str]]:
+    folder, sep, methods = text.rpartition("=")
+    names = frozenset(m for m in methods.split(",") if m)
+    if not (sep and folder and names):
+        raise argparse.ArgumentTypeError(f"expected FOLDER=METHOD[,METHOD...], got {text!r}")
+    return Path(folder), names
+
+
+def add_without_argument(parser: argparse.ArgumentParser) -> None:
+    """``--without FOLDER=METHODS`` (repeatable): the ``without`` of :func:`read_sweeps`."""
+    parser.add_argument(
+        "--without",
+        type=_without,
+        action="append",
+        default=[],
+        metavar="FOLDER=METHOD[,METHOD...]",
+        help="leave these methods' rows of that sweep folder out (repeatable), e.g. when "
+        "another folder reruns them",
+    )
+
+
+def read_sweeps(
+    folders: Sequence[Path], without: Sequence[tuple[Path, frozenset[str]]] = ()
+) -> tuple[list[dict], list[str]]:
     """The rows of every folder's ``results.csv``, and each file named by :func:`source`.
+
+    Args:
+        folders: sweep folders.
+        without: ``(folder, methods)`` pairs: those methods' rows of that folder are left
+            out (the folder as given among ``folders``).
 
     Raises:
         ResultsError: a results file is missing or corrupt.
+        ValueError: a ``without`` folder is not among ``folders``, or names a method
+            that folder does not hold.
     """
-    paths = [folder / "results.csv" for folder in folders]
-    parts = [result_rows.read_results(path) for path in paths]
-    sources = [source(path, len(part)) for path, part in zip(paths, parts, strict=True)]
-    return [row for part in parts for row in part], sources
+    dropped: dict[Path, set[str]] = {}
+    resolved = {folder.resolve(): folder for folder in folders}
+    for folder, methods in without:
+        if folder.resolve() not in resolved:
+            raise ValueError(f"--without {folder}: not one of the sweep folders given")
+        dropped.setdefault(folder.resolve(), set()).update(methods)
+    rows, sources = [], []
+    for folder in folders:
+        path = folder / "results.csv"
+        part = result_rows.read_results(path)
+        left_out = dropped.get(folder.resolve(), set())
+        unknown = left_out - {r["method"] for r in part}
+        if unknown:
+            raise ValueError(f"--without {folder}: it holds no {', '.join(sorted(unknown))}")
+        kept = [r for r in part if r["method"] not in left_out]
+        sources.append(source(path, len(kept), sorted(left_out)))
+        rows.extend(kept)
+    return rows, sources
 
 
 def write_outputs(
@@ -72,9 +120,10 @@ def main(argv: list[str] | None = None) -> None:
         help="Figure 3's x axis: iterations (with --batch Q sweeps, each point over every "
         "evaluation up to that iteration) or evaluations (default: %(default)s)",
     )
+    add_without_argument(parser)
     args = parser.parse_args(argv)
     try:
-        rows, sources = read_sweeps(args.sweeps)
+        rows, sources = read_sweeps(args.sweeps, args.without)
         keys = [
             (r["system"], r["method"], r["seed"], r["iteration"], r["batch_index"]) for r in rows
         ]

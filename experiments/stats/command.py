@@ -6,7 +6,6 @@ python -m experiments.stats results/pendulum results/panda_reach --out results/s
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 from pathlib import Path
@@ -33,6 +32,7 @@ def _initial_design_size(folder: Path) -> int | None:
 
 def main(argv: list[str] | None = None) -> None:
     from experiments import result_rows
+    from experiments.report import add_without_argument, read_sweeps
 
     parser = argparse.ArgumentParser(prog="python -m experiments.stats", description=DESCRIPTION)
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders with results.csv")
@@ -41,17 +41,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed")
     parser.add_argument("--level", type=float, default=DEFAULT_LEVEL, help="interval coverage")
     parser.add_argument("--alpha", type=float, default=DEFAULT_ALPHA, help="rank test level")
+    add_without_argument(parser)
     args = parser.parse_args(argv)
-    rows, sources, designs = [], [], set()
     try:
-        for folder in args.sweeps:
-            designs.add(_initial_design_size(folder))
-            path = folder / "results.csv"
-            part = result_rows.read_results(path)
-            digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
-            sources.append(f"`{path}` ({len(part)} rows, sha256 {digest})")
-            rows.extend(part)
-        first_ask = max(designs - {None}, default=None)
+        rows, sources = read_sweeps(args.sweeps, args.without)
+        designs = {_initial_design_size(folder) for folder in args.sweeps} - {None}
+        first_ask = max(designs, default=None)
         text = report(rows, sources, args.resamples, args.seed, args.level, args.alpha, first_ask)
     except (result_rows.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")

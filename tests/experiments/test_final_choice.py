@@ -109,10 +109,12 @@ def test_the_model_ranked_choice_is_what_the_runs_own_final_state_recommends(tin
     task = sweep_config.task("pendulum")
     run = plan.chunked_run(task, sweep_config.eval_config())
     optimisers = plan.optimisers(task.space.ndim)
+    init = jax.jit(run.init)
+    advance = jax.jit(run.advance, static_argnums=1)
     for seed in (0, 1):
         key = jax.random.key(seed)
-        carry, _ = run.init(key)
-        carry, _ = run.advance(carry, run.iterations - run.design_size)
+        carry, _ = init(key)
+        carry, _ = advance(carry, run.iterations - run.design_size)
         base = jax.random.fold_in(key, final_choice.RECOMMEND_STREAM)
         for i, method in enumerate(plan.names):
             if optimisers[i].recommend is None:

@@ -124,6 +124,25 @@ def test_report_refuses_overlapping_sweeps(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_without_lets_a_rerun_of_some_methods_replace_their_rows(tmp_path):
+    from experiments.stats import command
+
+    write_sweep(tmp_path / "a", make_rows())
+    rerun = [r for r in make_rows(shift=-50.0) if r["method"] == "random"]
+    write_sweep(tmp_path / "b", rerun)
+    sweeps = [str(tmp_path / "a"), str(tmp_path / "b")]
+    without = ["--without", f"{tmp_path / 'a'}=random"]
+    report.main([*sweeps, *without, "--out", str(tmp_path / "out")])
+    text = (tmp_path / "out" / "stats.md").read_text()
+    assert "without random)" in text and text.count("- source: `") == 2
+    command.main([*sweeps, *without, "--out", str(tmp_path / "s.md")])
+    assert (tmp_path / "s.md").read_text() == text
+    with pytest.raises(SystemExit, match="it holds no tpe-x"):
+        report.main([*sweeps, "--without", f"{tmp_path / 'a'}=tpe-x", "--out", str(tmp_path / "o")])
+    with pytest.raises(SystemExit, match="not one of the sweep folders"):
+        report.main([*sweeps, "--without", f"{tmp_path}=random", "--out", str(tmp_path / "o")])
+
+
 def test_report_names_a_cell_whose_seeds_hold_different_iterations(tmp_path):
     write_sweep(tmp_path, make_rows())
     path = tmp_path / "results.csv"
