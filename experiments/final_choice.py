@@ -102,6 +102,10 @@ def best_observed(rows: Sequence[dict]) -> dict[tuple[str, str, int], dict]:
     return dict(sorted(best.items()))
 
 
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
 def _sweep_config(config: dict, overrides: Sequence[tuple[str, str, object]] = ()):
     """The manifest's ``config`` as a :class:`~experiments.sweep_config.SweepConfig`, its
     method options updated by ``overrides`` ``(method, key, value)``."""
@@ -113,8 +117,8 @@ def _sweep_config(config: dict, overrides: Sequence[tuple[str, str, object]] = (
     fields = {k: v for k, v in config.items() if k in names}
     for key in ("systems", "methods"):
         fields[key] = tuple(fields.get(key, ()))
-    for key in ("options", "system_options"):
-        fields[key] = tuple(tuple(o) for o in fields.get(key, ()))
+    for key in ("options", "system_options"):  # JSON's lists back to the tuples given
+        fields[key] = tuple((a, b, _tuples(value)) for a, b, value in fields.get(key, ()))
     options = {(m, k): v for m, k, v in fields.get("options", ())}
     options.update({(m, k): v for m, k, v in overrides})
     fields["options"] = tuple((m, k, v) for (m, k), v in options.items())
