@@ -3,11 +3,11 @@
 # each from pinned code in /tmp/lease/snap/CODE (benchmarks/device/pin_code.sh), writing
 # into /tmp/lease/runs/<results path> (unpack $OUT/runs.tgz here over results/ with
 # `tar xzf runs.tgz --strip-components=1 -C results`). A job that fails does not stop the
-# queue. Order: issue 30's short runs, then the Warp benchmark (once every part of
+# queue. Order: issue 30's short runs (the pendulum's own GP-BO rows last: the CPU runs them), then the Warp benchmark (once every part of
 # benchmarks/device/warp_parts.sh has come), then the Half-Cheetah checkpoint, resumed.
 set -u
 lease=/tmp/lease runs=/tmp/lease/runs
-head=0ac935e5a7a6 mjx=06d7e7af1b66
+head=3ad57decda84 mjx=06d7e7af1b66
 export PYTHONUNBUFFERED=1 JAX_CACHE_DIR=$lease/jax_cache
 job() {  # job NAME CODE COMMAND...
   local name=$1 code=$lease/snap/$2; shift 2
@@ -18,14 +18,12 @@ job() {  # job NAME CODE COMMAND...
 sweep() { job "$1" "$2" python -m experiments.sweep --no-progress --seeds 10 --iterations 50 "${@:3}"; }
 pendulum_log='pendulum.temperature_range=(0.0001,10.0,True)'
 
-sweep pendulum_gp $head --systems pendulum --methods gp-homo,gp-hetero \
-  --out $runs/paper/pendulum_gp_pretrained
-sweep control_gp $head --systems pendulum --methods gp-homo,gp-hetero \
-  --system-option "$pendulum_log" --out $runs/paper/pendulum_lambda_log_gp
 sweep panda_wide $head --systems panda_reach --system-option panda_reach.ranges=wide \
   --methods random,bore-mlp,bore-rf,gp-homo,gp-hetero,tpe,cmaes --chunk-iterations 5 \
   --out $runs/panda_wide/gpu_full
-for run in paper/pendulum_gp_pretrained paper/pendulum_lambda_log_gp panda_wide/gpu_full; do
+sweep control_gp $head --systems pendulum --methods gp-homo,gp-hetero \
+  --system-option "$pendulum_log" --out $runs/paper/pendulum_lambda_log_gp
+for run in panda_wide/gpu_full paper/pendulum_lambda_log_gp; do
   job "final_choice $run" $head python -m experiments.final_choice $runs/$run --episodes 100
 done
 
@@ -41,6 +39,8 @@ if ls $lease/wp/zstandard-*.whl >/dev/null 2>&1; then
   done
 fi
 
+sweep pendulum_gp $head --systems pendulum --methods gp-homo,gp-hetero \
+  --out $runs/paper/pendulum_gp_pretrained
 mkdir -p $runs/paper; cp -rn $lease/results_in/paper/half_cheetah $runs/paper/
 sweep half_cheetah $mjx --systems half_cheetah --methods all --chunk-iterations 1 \
   --out $runs/paper/half_cheetah
