@@ -78,7 +78,8 @@ def test_the_table_ranks_methods_by_the_fresh_mean_and_pairs_the_seeds() -> None
 
 TINY_SWEEP = (
     "--systems pendulum --methods random,tpe,cmaes --seeds 2 --iterations 8 --num-initial 3 "
-    "--num-episodes 2 --num-samples 4 --horizon 3 --episode-length 6 --no-progress"
+    "--num-episodes 2 --num-samples 4 --horizon 3 --episode-length 6 --no-progress "
+    "--system-option pendulum.temperature_range=(0.01,50.0,True)"
 )
 
 
