@@ -84,6 +84,8 @@ def rollouts(env):
     return batched_rollouts(env, lambda _, after: (after.site_xpos[grip], after.qpos, after.qvel))
 
 
+# Both tests below share the compiled rollouts: one xdist worker runs them (--dist loadgroup)
+@pytest.mark.xdist_group("fetch_reach_rollouts")
 def test_matches_c_mujoco_for_50_steps_at_three_damping_scales(rollouts, start):
     """MJX against C MuJoCo, both under the chosen solver options (``fetch_reach.SOLVER``)."""
     rng = np.random.default_rng(0)
@@ -104,6 +106,7 @@ def test_matches_c_mujoco_for_50_steps_at_three_damping_scales(rollouts, start):
     assert np.max(np.abs(grips[0] - ref_grip)) < 0.03
 
 
+@pytest.mark.xdist_group("fetch_reach_rollouts")
 def test_more_damping_slows_the_arm_without_recompiling(rollouts, start):
     push = jnp.zeros((3, STEPS, 3)).at[:, :, 0].set(1.0)
     thetas = jnp.array(DAMPING_SCALES)[:, None]

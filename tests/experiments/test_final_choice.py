@@ -92,6 +92,7 @@ def tiny_sweep(tmp_path_factory):
     return out
 
 
+@pytest.mark.xdist_group("final_choice_tiny_sweep")  # one worker runs the sweep
 def test_the_model_ranked_choice_is_what_the_runs_own_final_state_recommends(tiny_sweep) -> None:
     """Rebuilding the states from the history (init keys, rows told in order) gives the
     states the run itself ended with: the same recommendation, seed by seed."""
@@ -128,6 +129,7 @@ def test_the_model_ranked_choice_is_what_the_runs_own_final_state_recommends(tin
         assert np.isfinite(ranked[("pendulum", "tpe", seed)]["g"])
 
 
+@pytest.mark.xdist_group("final_choice_tiny_sweep")  # one worker runs the sweep
 def test_the_command_writes_both_choices(tiny_sweep, tmp_path) -> None:
     final_choice.main([str(tiny_sweep), "--episodes", "3", "--out", str(tmp_path)])
     import csv

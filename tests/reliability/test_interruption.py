@@ -95,6 +95,7 @@ def reference(tmp_path_factory) -> list[dict]:
     return rows_without_time(out)
 
 
+@pytest.mark.xdist_group("interruption_reference")  # one worker runs the reference
 @pytest.mark.parametrize("moment", ["before-any-write", "mid-cell-write", "mid-merge"])
 def test_sigkill_then_resume_loses_and_duplicates_nothing(moment, tmp_path, reference):
     killed = run_driver(moment, tmp_path)
@@ -115,6 +116,7 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(moment, tmp_path, refe
     assert json.loads((tmp_path / "manifest.json").read_text())["config"]["seeds"] == 4
 
 
+@pytest.mark.xdist_group("interruption_reference")  # one worker runs the reference
 def test_a_time_budget_stop_and_a_kill_mid_chunk_lose_no_finished_chunk(tmp_path, reference):
     """Chunks of one iteration: the budget stops after the initial design, iteration 0
     (status 3); a kill inside iteration 2's chunk leaves the checkpoint of iterations 0-1;
@@ -144,6 +146,7 @@ def test_a_time_budget_stop_and_a_kill_mid_chunk_lose_no_finished_chunk(tmp_path
     assert not path.exists()
 
 
+@pytest.mark.xdist_group("interruption_reference")  # one worker runs the reference
 def test_a_stalled_run_restarts_itself_and_resumes(tmp_path, reference):
     """The watchdog replaces the stuck process by a fresh sweep (no patch there: it runs)."""
     done = run_driver("stall", tmp_path, "--stall-timeout", "3")
