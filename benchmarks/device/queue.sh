@@ -3,7 +3,7 @@
 # each from pinned code in /tmp/lease/snap/CODE (benchmarks/device/pin_code.sh), writing
 # into /tmp/lease/runs/<results path> (unpack $OUT/runs.tgz here over results/ with
 # `tar xzf runs.tgz --strip-components=1 -C results`). A job that fails does not stop the
-# queue. Order: issue 30's short runs (the pendulum's own GP-BO rows last: the CPU runs them), then the Warp benchmark (once every part of
+# queue. Order: issue 30's short runs, then the Warp benchmark (once every part of
 # benchmarks/device/warp_parts.sh has come), then the Half-Cheetah checkpoint, resumed.
 set -u
 lease=/tmp/lease runs=/tmp/lease/runs
@@ -39,8 +39,6 @@ if ls $lease/wp/zstandard-*.whl >/dev/null 2>&1; then
   done
 fi
 
-sweep pendulum_gp $head --systems pendulum --methods gp-homo,gp-hetero \
-  --out $runs/paper/pendulum_gp_pretrained
 mkdir -p $runs/paper; cp -rn $lease/results_in/paper/half_cheetah $runs/paper/
 sweep half_cheetah $mjx --systems half_cheetah --methods all --chunk-iterations 1 \
   --out $runs/paper/half_cheetah
