@@ -26,6 +26,10 @@ sweep control_gp $head --systems pendulum --methods gp-homo,gp-hetero \
 for run in panda_wide/gpu_full paper/pendulum_lambda_log_gp; do
   job "final_choice $run" $head python -m experiments.final_choice $runs/$run --episodes 100
 done
+# the pre-fitted GP-BO's model-ranked choice evaluates its 400 points again (slow on a CPU)
+job "final_choice pendulum_gp_pretrained" $head python -m experiments.final_choice \
+  $lease/results_in/paper/pendulum_gp_pretrained --episodes 100 \
+  --out $runs/paper/pendulum_gp_pretrained
 
 # the Warp benchmark, once the parts are here (waits up to 5 minutes for the last one)
 for _ in $(seq 60); do ls $lease/wp/zstandard-*.whl >/dev/null 2>&1 && break; sleep 5; done
