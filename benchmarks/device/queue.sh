@@ -16,20 +16,17 @@ job() {  # job NAME CODE COMMAND...
   echo "== $name rc=$? $(date -u +%T)"
 }
 sweep() { job "$1" "$2" python -m experiments.sweep --no-progress --seeds 10 --iterations 50 "${@:3}"; }
-pendulum_log='pendulum.temperature_range=(0.0001,10.0,True)'
 
 sweep panda_wide $head --systems panda_reach --system-option panda_reach.ranges=wide \
   --methods random,bore-mlp,bore-rf,gp-homo,gp-hetero,tpe,cmaes --chunk-iterations 5 \
   --out $runs/panda_wide/gpu_full
-sweep control_gp $head --systems pendulum --methods gp-homo,gp-hetero \
-  --system-option "$pendulum_log" --out $runs/paper/pendulum_lambda_log_gp
-for run in panda_wide/gpu_full paper/pendulum_lambda_log_gp; do
-  job "final_choice $run" $head python -m experiments.final_choice $runs/$run --episodes 100
+job "final_choice panda_wide/gpu_full" $head python -m experiments.final_choice \
+  $runs/panda_wide/gpu_full --episodes 100
+# the pre-fitted GP-BO's model-ranked choices evaluate its 400 points again (slow on a CPU)
+for run in paper/pendulum_gp_pretrained paper/pendulum_lambda_log_gp; do
+  job "final_choice $run" $head python -m experiments.final_choice $lease/results_in/$run \
+    --episodes 100 --out $runs/$run
 done
-# the pre-fitted GP-BO's model-ranked choice evaluates its 400 points again (slow on a CPU)
-job "final_choice pendulum_gp_pretrained" $head python -m experiments.final_choice \
-  $lease/results_in/paper/pendulum_gp_pretrained --episodes 100 \
-  --out $runs/paper/pendulum_gp_pretrained
 
 # the Warp benchmark, once the parts are here (waits up to 5 minutes for the last one)
 for _ in $(seq 60); do ls $lease/wp/zstandard-*.whl >/dev/null 2>&1 && break; sleep 5; done
