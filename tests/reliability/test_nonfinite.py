@@ -6,6 +6,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
@@ -72,6 +73,9 @@ def test_a_diverging_episode_is_a_failed_g_that_optimisers_skip():
     assert int(state.count) == 4 and not bool(jnp.any(valid_mask(state)))
 
 
+# A minute of Half-Cheetah compile on 2 cores; the weighting and the counts are CI's through
+# the pendulum tests above, this checks that MJX's overflow reaches them: pytest -m slow
+@pytest.mark.slow
 def test_mjx_rollouts_diverging_at_extreme_theta_get_zero_weight_and_are_counted():
     """Half-Cheetah: a mass scale near float32's maximum overflows MJX's dynamics to NaN.
 
