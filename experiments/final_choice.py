@@ -202,10 +202,11 @@ def _rank_system(rows: Sequence[dict], sweep_config, system: str) -> dict:
     task = sweep_config.task(system)
     dim = task.space.ndim
     plan = run_plan(sweep_config, present)
-    ranked = [i for i, opt in enumerate(plan.optimisers(dim)) if opt.recommend is not None]
+    built = plan.optimisers(dim)
+    ranked = [i for i, opt in enumerate(built) if opt.recommend is not None]
     if not ranked:
         return {}
-    optimisers = [plan.optimisers(dim)[i] for i in ranked]
+    optimisers = [built[i] for i in ranked]
     methods = [present[i] for i in ranked]
     streams = [plan.methods[i].stream for i in ranked]
     x_told, g_told = _histories(rows, system, methods, seeds)
