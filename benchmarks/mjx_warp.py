@@ -160,7 +160,7 @@ def table(rows: Sequence[Row]) -> list[str]:
 def parse(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--systems", default=",".join(SYSTEMS), help="comma-separated")
-    parser.add_argument("--impls", default=",".join(mjx_common.IMPLS), help="comma-separated")
+    parser.add_argument("--impls", default="jax,warp", help="comma-separated MJX implementations")
     parser.add_argument("--solver", default="fast", help="the systems' solver preset")
     parser.add_argument("--batch", type=int, default=1024, help="worlds per batched step")
     parser.add_argument("--steps", type=int, default=100, help="physics steps per timed call")

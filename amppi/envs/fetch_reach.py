@@ -76,7 +76,7 @@ import mujoco
 import numpy as np
 from jaxtyping import Array, Float
 
-from amppi.envs import mjx_common
+from amppi.envs import c_mujoco, mjx_common
 from amppi.envs.base import Env, Task
 from amppi.envs.mjx_common import mjx
 
@@ -177,13 +177,15 @@ def make_env(
     config: FetchReachConfig = FetchReachConfig(),
     solver: str | mjx_common.SolverSettings = SOLVER,
     impl: str = "jax",
+    threads: int | None = None,
 ) -> Env:
     """The FetchReach :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``.
 
     ``solver`` (a name in :data:`SOLVERS` or explicit settings) sets the model's
     constraint solver for every substep; the fixed start state
     (:func:`initial_data`) is computed by C MuJoCo under the same settings. ``impl``
-    picks MJX's implementation, ``"jax"`` or ``"warp"`` (module docstring).
+    picks the physics: MJX's ``"jax"`` or ``"warp"`` (module docstring), or C MuJoCo
+    (``"c"``, a :class:`~amppi.envs.c_mujoco.CState` state, ``threads`` rollout threads).
 
     Raises:
         ValueError: for an unknown ``impl``, or ``"warp"`` without warp-lang installed.
@@ -194,6 +196,8 @@ def make_env(
     gripper = mj_model.body("robot0:gripper_link").id
     fingers = np.array([mj_model.joint(name).qposadr[0] for name in FINGERS])
     goal = jnp.asarray(mj_data.site_xpos[grip] + np.asarray(config.goal_offset))
+    if mjx_common.check_impl(impl) == "c":
+        return _make_c_env(mj_model, mj_data, goal, threads)
     model = mjx_common.put_model(mj_model, impl)
     start = mjx_common.put_data(mj_model, mj_data, impl)
     rotation = jnp.asarray(GRIPPER_ROTATION)
@@ -220,19 +224,79 @@ def make_env(
     return Env(reset=reset, step=step, reward=reward)
 
 
+def _readout(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """``(10,)`` what a step reads: the gripper link's position and orientation, the grip site."""
+    gripper = model.body("robot0:gripper_link").id
+    grip = model.site("robot0:grip").id
+    return np.concatenate([data.xpos[gripper], data.xquat[gripper], data.site_xpos[grip]])
+
+
+def _make_c_env(
+    mj_model: mujoco.MjModel, mj_data: mujoco.MjData, goal: Array, threads: int | None
+) -> Env:
+    """FetchReach on C MuJoCo: the state is a :class:`~amppi.envs.c_mujoco.CState` whose
+    readout is :func:`_readout`'s ``(10,)``; the control sets the mocap's pose."""
+    nominal_damping = mj_model.dof_damping.copy()
+    fingers = 1 + np.array([mj_model.joint(name).qposadr[0] for name in FINGERS])
+    scratch = mujoco.MjData(mj_model)
+
+    def set_theta(model: mujoco.MjModel, theta: np.ndarray) -> None:
+        model.dof_damping[:] = nominal_damping * theta[0]
+
+    def finish(physics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # _step_callback: pin both fingers, then refresh the kinematics that are read
+        physics[:, fingers] = 0.0
+        readout = np.empty((len(physics), 10))
+        for i, row in enumerate(physics):
+            mujoco.mj_setState(mj_model, scratch, row, c_mujoco.FULL_PHYSICS)
+            mujoco.mj_kinematics(mj_model, scratch)
+            readout[i] = _readout(mj_model, scratch)
+        return physics, readout
+
+    mocap = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+    host = c_mujoco.HostRollout(mj_model, SUBSTEPS, mocap, set_theta, finish, threads)
+    start_physics = c_mujoco.state_vector(mj_model, mj_data)
+    start_readout = _readout(mj_model, mj_data)
+    rotation = jnp.asarray(GRIPPER_ROTATION)
+
+    def reset(key: Array, theta: Float[Array, " 1"]) -> c_mujoco.CState:
+        del key, theta
+        dtype = jnp.zeros(()).dtype
+        return c_mujoco.CState(jnp.asarray(start_physics, dtype), jnp.asarray(start_readout, dtype))
+
+    def step(
+        state: c_mujoco.CState, action: Float[Array, " 3"], theta: Float[Array, " 1"]
+    ) -> c_mujoco.CState:
+        displacement = MAX_DISPLACEMENT * jnp.clip(action, -1.0, 1.0)
+        pose = jnp.concatenate([state.readout[:3] + displacement, state.readout[3:7] + rotation])
+        return host.jax_step(state, pose, theta)
+
+    def reward(
+        state: c_mujoco.CState, action: Float[Array, " 3"], theta: Float[Array, " 1"]
+    ) -> Array:
+        del action, theta
+        return -jnp.linalg.norm(state.readout[7:] - goal)
+
+    return Env(reset=reset, step=step, reward=reward)
+
+
 def make_task(
-    solver: str | mjx_common.SolverSettings = SOLVER, impl: str = "jax", **overrides
+    solver: str | mjx_common.SolverSettings = SOLVER,
+    impl: str = "jax",
+    threads: int | None = None,
+    **overrides,
 ) -> Task:
     """FetchReach with Table 1's settings: T = 12, K = 3, n_e = 10 (section 5.4), 200 steps.
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
-        impl: MJX's implementation, ``"jax"`` or ``"warp"`` (MuJoCo Warp).
+        impl: the physics, ``"jax"`` or ``"warp"`` (MJX) or ``"c"`` (C MuJoCo).
+        threads: ``impl="c"`` only: rollout threads (``None``: the machine's cores).
         overrides: :class:`~amppi.envs.base.Task` fields to replace.
     """
     task = Task(
         name="fetch_reach",
-        env=make_env(solver=solver, impl=impl),
+        env=make_env(solver=solver, impl=impl, threads=threads),
         action_low=(-1.0,) * ACTION_DIM,
         action_high=(1.0,) * ACTION_DIM,
         theta_names=("damping_scale",),

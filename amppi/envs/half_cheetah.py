@@ -47,9 +47,10 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from jaxtyping import Array, Float
 
-from amppi.envs import mjx_common
+from amppi.envs import c_mujoco, mjx_common
 from amppi.envs.base import Env, Task
 from amppi.envs.mjx_common import mjx
 
@@ -128,18 +129,23 @@ def make_env(
     solver: str | mjx_common.SolverSettings = SOLVER,
     impl: str = "jax",
     warp_worlds: int = WARP_WORLDS,
+    threads: int | None = None,
 ) -> Env:
     """The Half-Cheetah :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``.
 
     ``solver`` (a name in :data:`SOLVERS` or explicit settings) sets the model's
     constraint solver, for MPPI's rollouts and the true system alike. ``impl`` picks
-    MJX's implementation (``"jax"`` or ``"warp"``); ``warp_worlds`` sizes Warp's shared
-    contact buffer for that many worlds per batched step (module docstring).
+    the physics: MJX's ``"jax"`` or ``"warp"``, or C MuJoCo (``"c"``, a
+    :class:`~amppi.envs.c_mujoco.CState` state, ``threads`` rollout threads);
+    ``warp_worlds`` sizes Warp's shared contact buffer for that many worlds per batched
+    step (module docstring).
 
     Raises:
         ValueError: for an unknown ``impl``, or ``"warp"`` without warp-lang installed.
     """
     mj_model = load_model(solver)
+    if mjx_common.check_impl(impl) == "c":
+        return _make_c_env(config, mj_model, threads)
     model = mjx_common.put_model(mj_model, impl)
     basis = mjx_common.mass_basis(mj_model)
     blank = mjx_common.make_data(mj_model, impl, warp_worlds, CONTACTS_PER_WORLD)
@@ -168,23 +174,73 @@ def make_env(
     return Env(reset=reset, step=step, reward=reward)
 
 
+def _make_c_env(config: HalfCheetahConfig, mj_model: mujoco.MjModel, threads: int | None) -> Env:
+    """The Half-Cheetah on C MuJoCo: the state is a :class:`~amppi.envs.c_mujoco.CState`.
+
+    theta scales every body's mass and inertia, then ``mj_setConst`` recomputes the derived
+    constants (the fields MJX reads equal :func:`~amppi.envs.mjx_common.scale_mass`'s).
+    """
+    nominal_mass, nominal_inertia = mj_model.body_mass.copy(), mj_model.body_inertia.copy()
+    scratch = mujoco.MjData(mj_model)
+
+    def set_theta(model: mujoco.MjModel, theta: np.ndarray) -> None:
+        model.body_mass[:] = nominal_mass * theta[0]
+        model.body_inertia[:] = nominal_inertia * theta[0]
+        mujoco.mj_setConst(model, scratch)
+
+    host = c_mujoco.HostRollout(
+        mj_model, SUBSTEPS, mujoco.mjtState.mjSTATE_CTRL, set_theta, threads=threads
+    )
+    nq, nv, noise = mj_model.nq, mj_model.nv, config.reset_noise_scale
+    qpos0 = jnp.asarray(mj_model.qpos0)
+    # FULLPHYSICS: time, qpos, qvel, then what the cheetah lacks (act, history, plugin).
+    tail = host.nstate - 1 - nq - nv
+
+    def reset(key: Array, theta: Float[Array, " 1"]) -> c_mujoco.CState:
+        del theta
+        pos_key, vel_key = jax.random.split(key)
+        dtype = jnp.zeros(()).dtype
+        qpos = qpos0.astype(dtype) + jax.random.uniform(
+            pos_key, (nq,), minval=-noise, maxval=noise, dtype=dtype
+        )
+        qvel = noise * jax.random.normal(vel_key, (nv,), dtype=dtype)
+        physics = jnp.concatenate([jnp.zeros(1, dtype), qpos, qvel, jnp.zeros(tail, dtype)])
+        return c_mujoco.CState(physics, jnp.zeros(0, dtype))
+
+    def step(
+        state: c_mujoco.CState, action: Float[Array, " 6"], theta: Float[Array, " 1"]
+    ) -> c_mujoco.CState:
+        return host.jax_step(state, jnp.clip(action, -1.0, 1.0), theta)
+
+    def reward(
+        state: c_mujoco.CState, action: Float[Array, " 6"], theta: Float[Array, " 1"]
+    ) -> Array:
+        del theta
+        forward = config.forward_reward_weight * state.physics[1 + nq]
+        return forward - config.ctrl_cost_weight * jnp.sum(jnp.clip(action, -1.0, 1.0) ** 2)
+
+    return Env(reset=reset, step=step, reward=reward)
+
+
 def make_task(
     solver: str | mjx_common.SolverSettings = SOLVER,
     impl: str = "jax",
     warp_worlds: int = WARP_WORLDS,
+    threads: int | None = None,
     **overrides,
 ) -> Task:
     """Half-Cheetah with Table 1's settings: T = 15, K = 10, n_e = 10 (section 5.4), 200 steps.
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
-        impl: MJX's implementation, ``"jax"`` or ``"warp"`` (MuJoCo Warp).
+        impl: the physics, ``"jax"`` or ``"warp"`` (MJX) or ``"c"`` (C MuJoCo).
         warp_worlds: ``impl="warp"`` only: the most worlds one batched step simulates.
+        threads: ``impl="c"`` only: rollout threads (``None``: the machine's cores).
         overrides: :class:`~amppi.envs.base.Task` fields to replace.
     """
     task = Task(
         name="half_cheetah",
-        env=make_env(solver=solver, impl=impl, warp_worlds=warp_worlds),
+        env=make_env(solver=solver, impl=impl, warp_worlds=warp_worlds, threads=threads),
         action_low=(-1.0,) * ACTION_DIM,
         action_high=(1.0,) * ACTION_DIM,
         theta_names=("mass_scale",),

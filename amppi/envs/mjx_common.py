@@ -94,8 +94,9 @@ def _import_mjx() -> ModuleType:
 #: ``mujoco.mjx``, imported once here without the absent-warp lines (the systems use this).
 mjx = _import_mjx()
 
-#: The MJX implementations a system may run on: MJX's JAX pipeline or MuJoCo Warp.
-IMPLS = ("jax", "warp")
+#: The physics a MuJoCo system may run on: MJX's JAX pipeline, MuJoCo Warp, or C MuJoCo
+#: through a host callback (:mod:`amppi.envs.c_mujoco`).
+IMPLS = ("jax", "warp", "c")
 
 
 def _warp_installed() -> bool:

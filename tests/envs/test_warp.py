@@ -117,7 +117,7 @@ def test_cheetah_under_warp_matches_jax_and_c_mujoco_after_100_steps():
     thetas = jnp.array([[0.5], [1.0], [1.5], [2.0]])
     actions = jax.random.uniform(jax.random.key(1), (CONTROL_STEPS["half_cheetah"], 6), minval=-1)
     qposs, starts = {}, {}
-    for impl in mjx_common.IMPLS:
+    for impl in ("jax", "warp"):
         env = half_cheetah.make_env(impl=impl, warp_worlds=len(thetas))
         starts[impl] = jax.jit(env.reset)(jax.random.key(0), thetas[1])
         qposs[impl] = qpos_after(
