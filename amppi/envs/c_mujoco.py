@@ -19,6 +19,11 @@ is not part of the state: each control step starts it from zero. With the system
 solver presets this moves a 30-step Half-Cheetah trajectory by 1.4e-9 in the state
 against ``mj_step`` carrying its warm start (float64).
 
+**Divergence.** Where C MuJoCo finds a bad position, velocity or acceleration in a world
+(NaN, or above ``mjMAXVAL``), it resets that world and warns; the host turns such a world's
+state into NaN instead, as MJX would leave it, so that MPPI gives the rollout zero weight and
+counts it (``MPPIInfo.num_nonfinite``).
+
 Float32 (JAX's default) rounds the state between control steps, as any float32 state
 would; the physics itself always runs in float64. Parity with ``mj_step`` is exact in
 float64 (``tests/envs/test_c_mujoco.py``).
@@ -178,9 +183,17 @@ class HostRollout:
                     sensordata=np.empty((size, self.substeps, self.model.nsensordata)),
                 )
                 out[part] = states[:, -1]
+        # C MuJoCo resets a diverging world (mj_resetData on a bad qpos, qvel or qacc) and
+        # warns; its clock then disagrees with the steps taken. Such a world is NaN here,
+        # as MJX leaves it, so that MPPI gives it zero weight.
+        elapsed = physics[:, 0] + self.substeps * self.model.opt.timestep
+        diverged = ~(np.abs(out[:, 0] - elapsed) <= 1e-6 * np.maximum(1.0, np.abs(elapsed)))
+        out[diverged] = np.nan
         if self.finish is None:
             return out, np.zeros((len(out), 0))
-        return self.finish(out)
+        out, readout = self.finish(out)
+        readout[diverged] = np.nan
+        return out, readout
 
     def jax_step(
         self, state: CState, control: Float[Array, " ncontrol"], theta: Float[Array, " P"]

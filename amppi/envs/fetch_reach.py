@@ -88,6 +88,7 @@ __all__ = [
     "initial_data",
     "load_model",
     "make_env",
+    "make_host_rollout",
     "make_task",
 ]
 
@@ -231,11 +232,12 @@ def _readout(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     return np.concatenate([data.xpos[gripper], data.xquat[gripper], data.site_xpos[grip]])
 
 
-def _make_c_env(
-    mj_model: mujoco.MjModel, mj_data: mujoco.MjData, goal: Array, threads: int | None
-) -> Env:
-    """FetchReach on C MuJoCo: the state is a :class:`~amppi.envs.c_mujoco.CState` whose
-    readout is :func:`_readout`'s ``(10,)``; the control sets the mocap's pose."""
+def make_host_rollout(mj_model: mujoco.MjModel, threads: int | None = None) -> c_mujoco.HostRollout:
+    """FetchReach's control step on C MuJoCo: ``SUBSTEPS`` steps with the mocap's pose as
+    the control, then the fingers pinned and the kinematics read (:func:`_readout`).
+
+    theta scales every joint's damping.
+    """
     nominal_damping = mj_model.dof_damping.copy()
     fingers = 1 + np.array([mj_model.joint(name).qposadr[0] for name in FINGERS])
     scratch = mujoco.MjData(mj_model)
@@ -254,7 +256,15 @@ def _make_c_env(
         return physics, readout
 
     mocap = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
-    host = c_mujoco.HostRollout(mj_model, SUBSTEPS, mocap, set_theta, finish, threads)
+    return c_mujoco.HostRollout(mj_model, SUBSTEPS, mocap, set_theta, finish, threads)
+
+
+def _make_c_env(
+    mj_model: mujoco.MjModel, mj_data: mujoco.MjData, goal: Array, threads: int | None
+) -> Env:
+    """FetchReach on C MuJoCo: the state is a :class:`~amppi.envs.c_mujoco.CState` whose
+    readout is :func:`_readout`'s ``(10,)``; the control sets the mocap's pose."""
+    host = make_host_rollout(mj_model, threads)
     start_physics = c_mujoco.state_vector(mj_model, mj_data)
     start_readout = _readout(mj_model, mj_data)
     rotation = jnp.asarray(GRIPPER_ROTATION)

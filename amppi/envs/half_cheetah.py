@@ -63,6 +63,7 @@ __all__ = [
     "HalfCheetahConfig",
     "load_model",
     "make_env",
+    "make_host_rollout",
     "make_task",
 ]
 
@@ -174,8 +175,8 @@ def make_env(
     return Env(reset=reset, step=step, reward=reward)
 
 
-def _make_c_env(config: HalfCheetahConfig, mj_model: mujoco.MjModel, threads: int | None) -> Env:
-    """The Half-Cheetah on C MuJoCo: the state is a :class:`~amppi.envs.c_mujoco.CState`.
+def make_host_rollout(mj_model: mujoco.MjModel, threads: int | None = None) -> c_mujoco.HostRollout:
+    """The cheetah's control step on C MuJoCo: ``SUBSTEPS`` steps under ``ctrl``.
 
     theta scales every body's mass and inertia, then ``mj_setConst`` recomputes the derived
     constants (the fields MJX reads equal :func:`~amppi.envs.mjx_common.scale_mass`'s).
@@ -188,9 +189,14 @@ def _make_c_env(config: HalfCheetahConfig, mj_model: mujoco.MjModel, threads: in
         model.body_inertia[:] = nominal_inertia * theta[0]
         mujoco.mj_setConst(model, scratch)
 
-    host = c_mujoco.HostRollout(
+    return c_mujoco.HostRollout(
         mj_model, SUBSTEPS, mujoco.mjtState.mjSTATE_CTRL, set_theta, threads=threads
     )
+
+
+def _make_c_env(config: HalfCheetahConfig, mj_model: mujoco.MjModel, threads: int | None) -> Env:
+    """The Half-Cheetah on C MuJoCo: the state is a :class:`~amppi.envs.c_mujoco.CState`."""
+    host = make_host_rollout(mj_model, threads)
     nq, nv, noise = mj_model.nq, mj_model.nv, config.reset_noise_scale
     qpos0 = jnp.asarray(mj_model.qpos0)
     # FULLPHYSICS: time, qpos, qvel, then what the cheetah lacks (act, history, plugin).

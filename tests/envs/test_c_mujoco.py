@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from amppi.envs import c_mujoco, fetch_reach, half_cheetah
+from amppi.envs import c_mujoco, fetch_reach, half_cheetah, make
+from amppi.loop import EvalConfig, make_evaluate
 
 STEPS = 12
 
@@ -121,3 +122,49 @@ def test_bad_sizes_are_refused():
         c_mujoco.HostRollout(model, 5, mujoco.mjtState.mjSTATE_CTRL, lambda m, t: None, threads=0)
     with pytest.raises(ValueError, match="impl must be one of jax, warp, c"):
         half_cheetah.make_env(impl="cuda")
+
+
+def closed_loop_returns(system, impl, sizes, x):
+    """``(n_e,)`` MPPI's episode returns on ``system`` under ``impl`` at unit-cube point ``x``."""
+    task = make(system, impl=impl)
+    params, psi = task.decode(jnp.asarray(x, jnp.float32))
+    _, metrics = jax.jit(make_evaluate(task, sizes))(jax.random.key(3), params, psi)
+    return np.asarray(metrics.returns)
+
+
+def test_mppi_runs_on_c_mujoco_under_jit_vmap_and_scan():
+    """Algorithm 3's objective on the C cheetah: episodes vmapped, steps and the horizon
+    scanned, K rollouts vmapped, each its own theta: finite returns that depend on phi."""
+    sizes = EvalConfig(num_samples=4, horizon=3, num_episodes=2, episode_length=4)
+    low = closed_loop_returns("half_cheetah", "c", sizes, [0.1, 0.1, 0.5, 0.5])
+    high = closed_loop_returns("half_cheetah", "c", sizes, [0.9, 0.9, 0.5, 0.5])
+    assert low.shape == (2,) and np.all(np.isfinite(low)) and np.all(np.isfinite(high))
+    assert not np.allclose(low, high)
+
+
+@pytest.mark.slow  # MJX-JAX's closed loop: about a minute of CPU compile and run
+def test_cheetah_closed_loop_return_matches_mjx_jax():
+    """Table 1's K = 10 and T = 15, 10 episodes of 20 steps, the same keys: the mean return
+    under C MuJoCo equals MJX-JAX's within the paired episodes' noise (3 standard errors)."""
+    sizes = EvalConfig(num_episodes=10, episode_length=20)
+    x = [0.1, 0.13, 0.45, 0.5]  # phi = (0.11, 0.30), psi = (1.01, 0.05)
+    c = closed_loop_returns("half_cheetah", "c", sizes, x)
+    mjx = closed_loop_returns("half_cheetah", "jax", sizes, x)
+    difference = c - mjx
+    error = difference.std(ddof=1) / np.sqrt(len(difference))
+    print(f"C {c.mean():.3f} MJX-JAX {mjx.mean():.3f} (episode std {mjx.std(ddof=1):.2f})")
+    assert abs(difference.mean()) < 3 * error + 1e-3
+
+
+def test_a_diverging_world_is_nan_not_reset():
+    """C MuJoCo resets a world whose physics blows up; the host makes it NaN instead (as
+    MJX), so MPPI gives it zero weight; the other worlds of the batch are untouched."""
+    env = half_cheetah.make_env(impl="c", threads=1)
+    state = env.reset(jax.random.key(0), jnp.array([1.0]))
+    thetas = jnp.array([[1.0], [1e-30], [jnp.nan]])
+    step = jax.jit(jax.vmap(env.step, in_axes=(None, None, 0)))
+    stepped = step(state, jnp.ones(6), thetas)
+    finite = np.isfinite(np.asarray(stepped.physics)).all(axis=1)
+    assert finite.tolist() == [True, False, False]
+    again = step(jax.tree.map(lambda x: x[1], stepped), jnp.ones(6), thetas)
+    assert not np.isfinite(np.asarray(again.physics)).any()  # NaN in, NaN out
