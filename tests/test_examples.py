@@ -25,6 +25,7 @@ def test_every_example_has_a_test():
         "gym_pendulum_host",
         "own_optimiser",
         "minimize",
+        "optuna_bore",
     }
 
 
@@ -80,3 +81,14 @@ def test_minimize_branin():
     assert result.fun == pytest.approx(example.branin(result.x)) and result.fun == result.ys.min()
     assert result.fun >= example.BRANIN_MINIMUM - 1e-6
     assert all(lo <= v <= hi for v, (lo, hi) in zip(result.x, example.BRANIN_BOUNDS, strict=True))
+
+
+def test_optuna_bore_runs_both_samplers_on_the_mixed_space():
+    pytest.importorskip("optuna")
+    example = load("optuna_bore")
+    studies = example.main(["--method", "random", "--trials", "5", "--startup", "2"])
+    assert set(studies) == {"amppi", "tpe"}
+    for study in studies.values():
+        assert len(study.trials) == 5 and study.best_value >= 0  # the cost's minimum is 0
+        assert study.best_params["schedule"] in example.SCHEDULE_COST
+        assert 16 <= study.best_params["samples"] <= 4096
