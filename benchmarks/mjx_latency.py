@@ -31,7 +31,7 @@ from benchmarks.mjx_systems import moving_states, physics, start_state, time_cal
 
 def step_ms(system: str, batches, depth: int, repeats: int):
     """Yield (batch, ms per physics step, compile s) of ``vmap(mjx.step)``, ``depth`` deep."""
-    task = envs.make(system)
+    task = envs.make(system, impl="jax")  # MJX-JAX, whatever the backend
     mj_model, _ = physics(system)
     model = mjx_common.put_model(mj_model)
     state, _ = start_state(task)

@@ -169,7 +169,7 @@ def bench(
     Returns the row and the ``(S, M, n)`` objective values (mean episode returns) it
     computed, for :func:`agreement`.
     """
-    task = envs.make(system, solver=solver_spec(solver))
+    task = envs.make(system, solver=solver_spec(solver), impl="jax")
     config = EvalConfig(
         num_samples=sizes.num_samples,
         horizon=sizes.horizon,

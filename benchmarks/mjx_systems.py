@@ -166,7 +166,8 @@ def physics(system: str) -> tuple[mujoco.MjModel | None, int]:
 
 def bench_system(system: str, batches: Sequence[int], repeats: int, log: Callable) -> tuple:
     """Rows for every batch, and ``(env.step compile s, ctrl.step compile s)``."""
-    task = envs.make(system)
+    options = {"impl": "jax"} if system in envs.MJX_SYSTEMS else {}  # MJX, whatever the backend
+    task = envs.make(system, **options)
     mj_model, substeps = physics(system)
     state, step_compile_s = start_state(task)
     horizon = task.horizon

@@ -182,8 +182,14 @@ def frames(task: Task, trajectory: Trajectory, size: int = 320) -> Frames:
         return _pendulum_frames(trajectory, size)
     if task.name == "panda_reach":
         return _panda_frames(task, trajectory, size)
+    from amppi.envs.c_mujoco import CState
+
     model = system_module(task.name).load_model()
-    qpos = np.asarray(trajectory.states.qpos)
+    states = trajectory.states
+    if isinstance(states, CState):  # C MuJoCo: qpos follows the time in mjSTATE_FULLPHYSICS
+        qpos = np.asarray(states.physics)[:, 1 : 1 + model.nq]
+    else:
+        qpos = np.asarray(states.qpos)
 
     def set_state(data, row):
         data.qpos[:] = row

@@ -49,21 +49,18 @@ the C pipeline, this system matches ``mj_step`` to float32 round-off (grip site
 within 1e-4 m over 50 random steps); with it, the grip sites drift apart by about
 1-2 cm over 50 random full-scale steps.
 
-**Implementation** (``impl``, :data:`amppi.envs.mjx_common.IMPLS`): MJX's JAX pipeline
-(the default) or MuJoCo Warp (``impl="warp"``; ``--system-option fetch_reach.impl=warp``);
-``dof_damping`` is a field Warp batches, so ``vmap`` over theta stays one Warp launch per
-kernel, and with contacts disabled Warp needs no contact buffer. **MuJoCo Warp adds the
-weld's ``Jdot * qvel`` term, as C MuJoCo does**, so under Warp this system matches
-``mj_step`` itself and differs from MJX-JAX by that term: on the CPU, 5 random control
-steps (100 physics steps) at damping scales 1 / 5 / 20 under ``fast``, Warp against
-``mj_step`` at most 1.1e-4 / 6.6e-5 / 2.9e-5 in qpos (2.4e-5 m at the grip), MJX-JAX
-against ``mj_step`` without the term 4.7e-7 / 7.2e-6 / 7.3e-5, while ``mj_step`` with and
-without the term differ by 8.6e-3 / 4.5e-3 / 2.3e-3 (2.0e-3 m at the grip at scale 1):
-the first CPU try's 1.5e-2 between Warp and MJX-JAX is that term, not the solver preset.
-Warp's "solver iterations limit reached" line is the ``fast`` preset's cap of 2
-iterations: C MuJoCo stops there too on 14 % of physics steps, silently, and never needs
-more than 2 under the XML's own 100 (so the capped and the default trajectories agree
-exactly; :data:`SOLVERS`); :func:`amppi.envs.mjx_common.put_model` switches that warning off.
+**Implementation** (``impl``, :data:`amppi.envs.mjx_common.IMPLS`): C MuJoCo through a
+host callback (``"c"``, :mod:`amppi.envs.c_mujoco`; the default on a CPU), MJX's JAX
+pipeline (``"jax"``, the default elsewhere) or MuJoCo Warp (``"warp"``); e.g.
+``--system-option fetch_reach.impl=warp``. Under C MuJoCo the state is a
+:class:`~amppi.envs.c_mujoco.CState` whose readout holds the gripper link's pose and the
+grip site, and the control sets the mocap's pose. C MuJoCo and MuJoCo Warp add the weld's
+``Jdot * qvel`` term, so both match ``mj_step`` (C exactly; Warp to 1.1e-4 in qpos over 5
+random control steps on the CPU) and differ from MJX-JAX by that term (8.6e-3 in qpos at
+damping scale 1; ``benchmarks/RESULTS.md``). ``dof_damping`` is a field Warp batches, and
+with contacts disabled Warp needs no contact buffer; the ``fast`` preset's cap of 2 solver
+iterations is where C MuJoCo converges anyway, so :func:`amppi.envs.mjx_common.put_model`
+switches Warp's iteration-limit warning off.
 """
 
 from __future__ import annotations
@@ -177,7 +174,7 @@ def initial_data(model: mujoco.MjModel) -> mujoco.MjData:
 def make_env(
     config: FetchReachConfig = FetchReachConfig(),
     solver: str | mjx_common.SolverSettings = SOLVER,
-    impl: str = "jax",
+    impl: str | None = None,
     threads: int | None = None,
 ) -> Env:
     """The FetchReach :class:`Env`; the state is an ``mjx.Data``, theta is ``(1,)``.
@@ -197,7 +194,8 @@ def make_env(
     gripper = mj_model.body("robot0:gripper_link").id
     fingers = np.array([mj_model.joint(name).qposadr[0] for name in FINGERS])
     goal = jnp.asarray(mj_data.site_xpos[grip] + np.asarray(config.goal_offset))
-    if mjx_common.check_impl(impl) == "c":
+    impl = mjx_common.resolve_impl(impl)
+    if impl == "c":
         return _make_c_env(mj_model, mj_data, goal, threads)
     model = mjx_common.put_model(mj_model, impl)
     start = mjx_common.put_data(mj_model, mj_data, impl)
@@ -292,7 +290,7 @@ def _make_c_env(
 
 def make_task(
     solver: str | mjx_common.SolverSettings = SOLVER,
-    impl: str = "jax",
+    impl: str | None = None,
     threads: int | None = None,
     **overrides,
 ) -> Task:
@@ -300,7 +298,8 @@ def make_task(
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
-        impl: the physics, ``"jax"`` or ``"warp"`` (MJX) or ``"c"`` (C MuJoCo).
+        impl: the physics, ``"jax"`` or ``"warp"`` (MJX) or ``"c"`` (C MuJoCo); ``None``:
+            :func:`~amppi.envs.mjx_common.resolve_impl`'s default (C MuJoCo on a CPU).
         threads: ``impl="c"`` only: rollout threads (``None``: the machine's cores).
         overrides: :class:`~amppi.envs.base.Task` fields to replace.
     """

@@ -30,12 +30,16 @@ kappa_m = 2 against that guess), so :func:`amppi.envs.mjx_common.scale_mass`
 recomputes them exactly from a 9 x 9 inverse per control step; ``body_subtreemass``
 is scaled too. Unused by MJX here: ``actuator_acc0`` (muscles only) and ``dof_M0``.
 
-**Implementation** (``impl``, :data:`amppi.envs.mjx_common.IMPLS`): MJX's JAX pipeline
-(the default) or MuJoCo Warp (``impl="warp"``; ``--system-option half_cheetah.impl=warp``).
-Every edit theta makes is to a field Warp batches, so ``vmap`` over theta is one Warp
-launch per kernel. Warp's contact buffer is shared by all worlds of a batched step and
-sized for ``warp_worlds`` of them (:data:`CONTACTS_PER_WORLD` each; C MuJoCo counted at
-most 4 contacts per world over ten 200-step random-action runs); pass the sweep's batch
+**Implementation** (``impl``, :data:`amppi.envs.mjx_common.IMPLS`): C MuJoCo through a
+host callback (``"c"``, :mod:`amppi.envs.c_mujoco`; the default on a CPU), MJX's JAX
+pipeline (``"jax"``, the default elsewhere) or MuJoCo Warp (``"warp"``); e.g.
+``--system-option half_cheetah.impl=warp``. Under C MuJoCo the state is a
+:class:`~amppi.envs.c_mujoco.CState` and theta is set on one model copy per world
+(``mj_setConst`` recomputing the constants); under MJX it is an ``mjx.Data``. Every edit
+theta makes is to a field Warp batches, so ``vmap`` over theta is one Warp launch per
+kernel. Warp's contact buffer is shared by all worlds of a batched step and sized for
+``warp_worlds`` of them (:data:`CONTACTS_PER_WORLD` each; C MuJoCo counted at most 4
+contacts per world over ten 200-step random-action runs); pass the sweep's batch
 (``--system-option half_cheetah.warp_worlds=N``) where it exceeds the default.
 """
 
@@ -128,7 +132,7 @@ def load_model(solver: str | mjx_common.SolverSettings = SOLVER) -> mujoco.MjMod
 def make_env(
     config: HalfCheetahConfig = HalfCheetahConfig(),
     solver: str | mjx_common.SolverSettings = SOLVER,
-    impl: str = "jax",
+    impl: str | None = None,
     warp_worlds: int = WARP_WORLDS,
     threads: int | None = None,
 ) -> Env:
@@ -145,7 +149,8 @@ def make_env(
         ValueError: for an unknown ``impl``, or ``"warp"`` without warp-lang installed.
     """
     mj_model = load_model(solver)
-    if mjx_common.check_impl(impl) == "c":
+    impl = mjx_common.resolve_impl(impl)
+    if impl == "c":
         return _make_c_env(config, mj_model, threads)
     model = mjx_common.put_model(mj_model, impl)
     basis = mjx_common.mass_basis(mj_model)
@@ -230,7 +235,7 @@ def _make_c_env(config: HalfCheetahConfig, mj_model: mujoco.MjModel, threads: in
 
 def make_task(
     solver: str | mjx_common.SolverSettings = SOLVER,
-    impl: str = "jax",
+    impl: str | None = None,
     warp_worlds: int = WARP_WORLDS,
     threads: int | None = None,
     **overrides,
@@ -239,7 +244,8 @@ def make_task(
 
     Args:
         solver: the MJX solver setting, a name in :data:`SOLVERS` or explicit settings.
-        impl: the physics, ``"jax"`` or ``"warp"`` (MJX) or ``"c"`` (C MuJoCo).
+        impl: the physics, ``"jax"`` or ``"warp"`` (MJX) or ``"c"`` (C MuJoCo); ``None``:
+            :func:`~amppi.envs.mjx_common.resolve_impl`'s default (C MuJoCo on a CPU).
         warp_worlds: ``impl="warp"`` only: the most worlds one batched step simulates.
         threads: ``impl="c"`` only: rollout threads (``None``: the machine's cores).
         overrides: :class:`~amppi.envs.base.Task` fields to replace.

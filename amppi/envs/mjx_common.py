@@ -65,6 +65,7 @@ __all__ = [
     "mjx",
     "put_data",
     "put_model",
+    "resolve_impl",
     "resolve_solver",
     "scale_mass",
     "solver_options",
@@ -121,6 +122,19 @@ def check_impl(impl: str) -> str:
             "pip install 'amppi[warp]'"
         )
     return impl
+
+
+def resolve_impl(impl: str | None) -> str:
+    """``impl`` itself (checked by :func:`check_impl`), or for ``None`` the default of where
+    JAX runs: ``"c"`` (C MuJoCo, tens of times cheaper than MJX there) when JAX's default
+    backend is the CPU, else ``"jax"``.
+
+    Raises:
+        ValueError: as :func:`check_impl`.
+    """
+    if impl is None:
+        return "c" if jax.default_backend() == "cpu" else "jax"
+    return check_impl(impl)
 
 
 def installed_file(package: str, relative_path: str) -> pathlib.Path:

@@ -69,7 +69,7 @@ def gym_model():
 
 @pytest.fixture(scope="module")
 def env():
-    return make("fetch_reach", solver=fetch_reach.SOLVER).env
+    return make("fetch_reach", solver=fetch_reach.SOLVER, impl="jax").env
 
 
 @pytest.fixture(scope="module")
@@ -153,7 +153,7 @@ def test_mppi_with_the_true_damping_drives_gym_physics_to_the_goal():
     under 0.06 m. With K = 8 (Table 1's K = 3 leaves the final distance at seed-noise level
     around 0.05) these means were 0.027-0.035 m for key 0 and 0.032-0.049 m for key 1.
     """
-    task = make("fetch_reach")
+    task = make("fetch_reach", impl="jax")
     ctrl = make_controller(task, num_samples=8)
     step = jax.jit(jax.vmap(ctrl.step, in_axes=(0, 0, 0, None, None)))
     params = MPPIParams(jnp.asarray(0.02), jnp.asarray(0.4))

@@ -60,7 +60,7 @@ def test_matches_c_mujoco_for_50_steps_at_two_mass_scales(solver):
     actions = rng.uniform(-1.2, 1.2, (PARITY_STEPS, 6))  # beyond the bounds: clipping
     scales = (1.0, 2.0)
     with jax.enable_x64(True):
-        env = half_cheetah.make_env(solver=solver)
+        env = half_cheetah.make_env(solver=solver, impl="jax")
         data = mujoco.MjData(model)
         data.qpos[:], data.qvel[:] = qpos, qvel
         mujoco.mj_forward(model, data)
@@ -105,7 +105,7 @@ def test_mass_scale_recomputes_invweights_like_mj_setconst():
 
 @pytest.fixture(scope="module")
 def env():
-    return make("half_cheetah").env
+    return make("half_cheetah", impl="jax").env
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +165,7 @@ def c_data(model, state):
 @pytest.mark.slow  # minutes of MJX or Ray start-up on 2 cores: pytest -m slow
 def test_mppi_with_the_true_mass_drives_gym_physics_forward(start):
     """MPPI plans with the MJX model; the system is gymnasium's physics in C MuJoCo."""
-    task = make("half_cheetah")
+    task = make("half_cheetah", impl="jax")
     ctrl = make_controller(task)
     step = jax.jit(ctrl.step)
     params = MPPIParams(jnp.asarray(0.1), jnp.asarray(0.5))

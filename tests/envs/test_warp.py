@@ -29,7 +29,7 @@ CONTROL_STEPS = {"half_cheetah": 20, "fetch_reach": 5}  # x SUBSTEPS = 100 physi
 
 
 def test_an_unknown_impl_is_refused():
-    with pytest.raises(ValueError, match="impl must be one of jax, warp, got 'cuda'"):
+    with pytest.raises(ValueError, match="impl must be one of jax, warp, c, got 'cuda'"):
         mjx_common.check_impl("cuda")
     with pytest.raises(ValueError, match="impl must be one of"):
         half_cheetah.make_env(impl="cpp")

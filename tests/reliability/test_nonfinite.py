@@ -83,7 +83,7 @@ def test_mjx_rollouts_diverging_at_extreme_theta_get_zero_weight_and_are_counted
     theta draw and every rollout is non-finite: MPPI keeps its plan at every step, the
     count says so, and the true system (kappa_m = 1) still yields a finite g.
     """
-    task = make("half_cheetah")
+    task = make("half_cheetah", impl="jax")
     state = jax.jit(task.env.reset)(jax.random.key(0), jnp.array([1.0]))
     thetas = jnp.array([[1.0], [3e38]])
     stepped = jax.jit(jax.vmap(task.env.step, in_axes=(None, None, 0)))(state, jnp.ones(6), thetas)
