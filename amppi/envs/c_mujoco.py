@@ -131,22 +131,23 @@ class HostRollout:
         self.ncontrol = mujoco.mj_stateSize(model, self.control_spec)
         self.max_pool = max(threads, int(max_pool_bytes // max(model.nbuffer, 1)))
         self._pool: list[mujoco.MjModel] = []
-        self._pool_theta: list[np.ndarray | None] = []
+        self._pool_theta = np.empty((0, 0))  # (copies, P), NaN where a copy holds none yet
         self._data = [mujoco.MjData(model) for _ in range(threads)]
         self._runner = rollout.Rollout(nthread=threads)
         self._lock = threading.Lock()
 
     def _models(self, theta: np.ndarray) -> list[mujoco.MjModel]:
         """Model copies holding ``(n, P)`` theta, one per row (``n <= max_pool``)."""
-        while len(self._pool) < len(theta):
-            self._pool.append(copy.copy(self.model))
-            self._pool_theta.append(None)
-        for i, row in enumerate(theta):
-            held = self._pool_theta[i]
-            if held is None or not np.array_equal(held, row):
-                self.set_theta(self._pool[i], row)
-                self._pool_theta[i] = row.copy()
-        return self._pool[: len(theta)]
+        n = len(theta)
+        if len(self._pool) < n or self._pool_theta.shape[1] != theta.shape[1]:
+            self._pool += [copy.copy(self.model) for _ in range(n - len(self._pool))]
+            held = np.full((len(self._pool), theta.shape[1]), np.nan)
+            self._pool_theta = held
+        changed = ~(self._pool_theta[:n] == theta).all(axis=1)  # NaN theta: set every time
+        for i in np.flatnonzero(changed):
+            self.set_theta(self._pool[i], theta[i])
+        self._pool_theta[:n] = theta
+        return self._pool[:n]
 
     def step(
         self, physics: np.ndarray, control: np.ndarray, theta: np.ndarray
