@@ -1,7 +1,7 @@
 """What a sweep has left to do: its (system, method, seed) cells, grouped into compiled runs.
 
 A *cell* is one (system, method, seed): one file of rows
-(:func:`experiments.result_rows.cell_path`). A :class:`Group` is the cells that one
+(:func:`amppi.records.rows.cell_path`). A :class:`Group` is the cells that one
 compiled run computes, its methods in lock-step and
 its seeds vmapped; :func:`plan_groups` groups the unfinished cells as an executor wants
 them (:data:`experiments.executors.GROUPING`).
@@ -16,7 +16,7 @@ from typing import Protocol
 
 from amppi import envs
 from amppi.envs.base import Task
-from experiments import result_rows
+from amppi.records import rows as result_rows
 
 __all__ = ["GROUPINGS", "Group", "Planned", "cells", "plan_groups", "task"]
 

@@ -16,7 +16,7 @@ to go on from where it stopped, and the history so far:
   and shapes.
 
 The arrays and the manifest are one file, written through a temporary file, fsync and
-``os.replace`` (:func:`experiments.result_rows.write_atomic_bytes`), so a kill leaves the
+``os.replace`` (:func:`amppi.records.atomic.write_atomic_bytes`), so a kill leaves the
 previous checkpoint or the new one, never a mix. A file that cannot be read back is a
 :class:`CheckpointError` naming it, never a silent restart. Why not orbax-checkpoint
 (installed with flax): its checkpoint is a folder of ~10 files through tensorstore,
@@ -37,7 +37,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from amppi.loop import RunResult
-from experiments import result_rows
+from amppi.records import atomic
+from amppi.records import rows as result_rows
 
 __all__ = ["FORMAT", "CheckpointError", "load", "read_manifest", "save"]
 
@@ -87,7 +88,7 @@ def save(
     arrays["manifest"] = np.frombuffer(text.encode(), np.uint8)
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
-    result_rows.write_atomic_bytes(path, buffer.getvalue())
+    atomic.write_atomic_bytes(path, buffer.getvalue())
 
 
 def _open(path: Path):

@@ -14,7 +14,7 @@ Two choices are scored:
 The fresh keys come from a stream no sweep draws from (:data:`FRESH_STREAM`) and are the
 same for every method of a seed (common random numbers), so seed ``s`` of two methods is a
 matched pair and the methods are compared seed by seed (Wilcoxon signed-rank,
-:func:`experiments.stats.paired_test_p`).
+:func:`amppi.analysis.stats.paired_test_p`).
 
 The sizes of an evaluation (K, T, episode length), the system options and the methods'
 options are the sweep's, read from its ``manifest.json``; only ``n_e`` changes. The
@@ -44,16 +44,17 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import result_rows
-from experiments.provenance import code_fingerprint
-from experiments.stats.bootstrap import (
+from amppi.analysis.stats.bootstrap import (
     DEFAULT_LEVEL,
     DEFAULT_RESAMPLES,
     bootstrap_means,
     cell_rng,
     percentile_interval,
 )
-from experiments.stats.significance import paired_test_p
+from amppi.analysis.stats.significance import paired_test_p
+from amppi.records import atomic
+from amppi.records import rows as result_rows
+from amppi.records.provenance import code_fingerprint
 from experiments.sweep_arguments import parse_option
 
 __all__ = [
@@ -446,8 +447,8 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(f"error: {error}")
     out = args.out or args.sweep
     out.mkdir(parents=True, exist_ok=True)
-    result_rows.write_atomic(out / "final_choice.csv", _to_csv(out_rows))
-    result_rows.write_atomic(out / "final_choice.md", markdown(out_rows))
+    atomic.write_atomic(out / "final_choice.csv", _to_csv(out_rows))
+    atomic.write_atomic(out / "final_choice.md", markdown(out_rows))
     print(f"{len(out_rows)} choices re-evaluated; {out / 'final_choice.md'}")
 
 

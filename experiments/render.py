@@ -42,7 +42,8 @@ import jax.numpy as jnp  # noqa: E402
 from amppi import envs  # noqa: E402
 from amppi.envs import Task  # noqa: E402
 from amppi.loop import EvalConfig, Trajectory, make_trajectory  # noqa: E402
-from experiments import cell_groups, result_rows  # noqa: E402
+from amppi.records import rows as result_rows  # noqa: E402
+from experiments import cell_groups  # noqa: E402
 
 __all__ = ["best_row", "frames", "main", "render_trajectory", "run_settings"]
 

@@ -2,7 +2,7 @@
 
 Sweeps of different systems may use different settings (iterations, episode length)
 and so live in different output folders; this merges their ``results.csv`` files and
-writes ``figure3.png``, ``table2.md`` and ``stats.md`` (:func:`experiments.stats.report`:
+writes ``figure3.png``, ``table2.md`` and ``stats.md`` (:func:`amppi.analysis.stats.report`:
 end points and areas under the curves with bootstrap intervals, rank tests against the
 best method, the paper's section 5.4 claims).
 
@@ -22,7 +22,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from experiments import plots, result_rows, stats
+from amppi.analysis import plots, stats
+from amppi.records import atomic
+from amppi.records import rows as result_rows
 
 __all__ = ["OUTPUTS", "add_without_argument", "main", "read_sweeps", "source", "write_outputs"]
 
@@ -97,16 +99,16 @@ def write_outputs(
     rows: list[dict], out_dir: Path, sources: Sequence[str] = (), against: str = "iteration"
 ) -> None:
     """Write :data:`OUTPUTS` of ``rows`` into ``out_dir`` (the files atomically);
-    Figure 3's x axis is ``against`` (:func:`experiments.plots.figure3`).
+    Figure 3's x axis is ``against`` (:func:`amppi.analysis.plots.figure3`).
 
     Raises:
         ValueError: a (system, method, seed, iteration, batch_index) appears twice, or a
-            cell's seeds hold different iterations (:func:`experiments.stats.seed_curves`).
+            cell's seeds hold different iterations (:func:`amppi.analysis.stats.seed_curves`).
     """
     table, text = plots.table2(rows), stats.report(rows, sources=sources)
     plots.figure3(rows, out_dir / "figure3.png", against=against)
-    result_rows.write_atomic(out_dir / "table2.md", table)
-    result_rows.write_atomic(out_dir / "stats.md", text)
+    atomic.write_atomic(out_dir / "table2.md", table)
+    atomic.write_atomic(out_dir / "stats.md", text)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -5,7 +5,7 @@ finished cell keeps it beside its CSV (:func:`cell_record`) and a checkpoint in 
 manifest. Before any compute the sweep checks every finished cell
 (:func:`check_finished_cells`), and before a group runs, whether its checkpoint can be
 resumed (:func:`resume_from`); what does not fit is refused with the differing fields
-named (:func:`experiments.provenance.differences`).
+named (:func:`amppi.records.provenance.differences`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,9 @@ from pathlib import Path
 
 from amppi import envs
 from amppi.optim import registry as optim
-from experiments import checkpoint, host, provenance, result_rows
+from amppi.records import host, provenance
+from amppi.records import rows as result_rows
+from experiments import checkpoint
 from experiments.cell_groups import Group
 from experiments.sweep_config import SweepConfig
 
@@ -26,7 +28,6 @@ __all__ = [
     "cell_record",
     "check_finished_cells",
     "checkpoint_path",
-    "code_record",
     "recorded_settings",
     "remove_checkpoint",
     "resume_from",
@@ -46,7 +47,7 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     The system's Task fields (Table 1 ranges, true theta, default sizes), the
     evaluation sizes in effect, the iterations, the candidates per iteration
     (``--batch``), and each method's random stream and ``--set`` options
-    (:mod:`experiments.provenance` compares records on resume; a record from before a
+    (:mod:`amppi.records.provenance` compares records on resume; a record from before a
     field existed is read with that field's old meaning, :func:`recorded_settings`).
     Chunking, progress, executors and the watchdog do not change a number and are
     not part of it.
@@ -83,17 +84,12 @@ def recorded_settings(record: dict) -> dict:
     return {**_BEFORE, **record} if record else record
 
 
-def code_record() -> dict:
-    """The amppi sources' fingerprint and the checkout's git revision."""
-    return {"amppi_sha256": provenance.code_fingerprint(), "git": host.git_revision()}
-
-
 def cell_record(config: SweepConfig, system: str, method: str, seed: int) -> dict:
     """What a finished cell's JSON holds: its settings (compared on resume) and provenance."""
     return {
         "cell": {"system": system, "method": method, "seed": seed},
         "settings": settings(config, system, (method,)),
-        "code": code_record(),
+        "code": provenance.code_record(),
         "versions": host.versions(),
         "device": host.description(),
     }

@@ -11,7 +11,7 @@ one that would cross the budget, with exit status 3 (:data:`EXIT_TIME_BUDGET`):
 rerun the same command to go on. Each finished cell is written atomically to
 ``OUT/cells/`` with a record of its settings; a rerun skips finished cells, and
 refuses (naming the fields) a cell or checkpoint made under other settings
-(:mod:`experiments.provenance`). At the end ``results.csv``, ``manifest.json``,
+(:mod:`amppi.records.provenance`). At the end ``results.csv``, ``manifest.json``,
 ``figure3.png``, ``table2.md`` and ``stats.md`` are (re)written from every finished cell
 (:func:`experiments.report.write_outputs`).
 
@@ -19,7 +19,7 @@ refuses (naming the fields) a cell or checkpoint made under other settings
 ``Q`` candidates per iteration (:mod:`amppi.optim.batch`) and all ``methods x Q`` are
 evaluated in one batched call. ``--iterations`` and ``--chunk-iterations`` count
 iterations; a cell has one row per evaluation, each with its ``iteration`` and
-``batch_index`` (:mod:`experiments.result_rows`), and the settings record holds ``batch``,
+``batch_index`` (:mod:`amppi.records.rows`), and the settings record holds ``batch``,
 so a cell or checkpoint of another ``--batch`` is refused naming it.
 
 Every method of a seed starts from the same initial design (``--num-initial`` points,
@@ -31,7 +31,7 @@ Example: ``python -m experiments.sweep --systems pendulum --methods random,bore-
 This module runs and checkpoints the groups; what is left to do and how it is grouped
 is :mod:`experiments.cell_groups`, what may be resumed :mod:`experiments.resume`, the settings
 and the command line :mod:`experiments.sweep_arguments`, what the run ran on
-:mod:`experiments.host`, and the figure and tables :mod:`experiments.report`.
+:mod:`amppi.records.host`, and the figure and tables :mod:`experiments.report`.
 
 Executors (``--executor``, see :mod:`experiments.executors`): ``local`` (default) runs
 the groups here, one after another, each sharded over this host's devices (the seeds
@@ -46,7 +46,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import os
 import shlex
 import sys
 import time
@@ -64,15 +63,16 @@ import numpy as np  # noqa: E402
 
 from amppi import multi_device  # noqa: E402
 from amppi.loop import RunResult  # noqa: E402
+from amppi.records import atomic, provenance  # noqa: E402
+from amppi.records import rows as result_rows  # noqa: E402
+from amppi.records.manifest import run_manifest, write_manifest  # noqa: E402
 from amppi.tuning.builder import RunPlan, resolve_methods  # noqa: E402
 from amppi.tuning.progress import Progress, run_label  # noqa: E402
 from experiments import (  # noqa: E402
     cell_groups,
     checkpoint,
     executors,
-    host,
     report,
-    result_rows,
     resume,
     watchdog,
 )
@@ -274,7 +274,7 @@ def run_group(
         "settings": resume.settings(config, group.system, methods),
         "methods": list(methods),
         "seeds": list(seeds),
-        "code": resume.code_record(),
+        "code": provenance.code_record(),
         "iterations": config.iterations,
         "devices": [d.device_kind for d in jax.devices()],
     }
@@ -357,7 +357,7 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
     budget = _Budget(config.time_budget)
     out_dir = Path(config.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    result_rows.remove_stale_temporaries(out_dir)
+    atomic.remove_stale_temporaries(out_dir)
     manifest_path = out_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
     timings = manifest.get("timings", {})
@@ -386,16 +386,7 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
     rows = result_rows.merge_cells(
         out_dir, cells, config.iterations, config.design_size(), config.batch
     )
-    manifest = {
-        "config": asdict(config),
-        "versions": host.versions(),
-        "device": host.description(),
-        "git_revision": host.git_revision(),
-        "code": resume.code_record(),
-        "xla_flags": os.environ.get("XLA_FLAGS"),
-        "timings": timings,
-    }
-    result_rows.write_atomic(manifest_path, json.dumps(manifest, indent=2, default=str) + "\n")
+    write_manifest(manifest_path, run_manifest(asdict(config), timings))
     results_csv = out_dir / "results.csv"
     report.write_outputs(rows, out_dir, [report.source(results_csv, len(rows))])
     return rows

@@ -11,8 +11,10 @@ from matplotlib.figure import Figure
 
 from amppi import envs
 from amppi.loop import EvalConfig, RunResult
+from amppi.records import rows as result_rows
 from amppi.tuning.result import TuneResult, best_point, row_iterations
-from experiments import report, result_rows, stats
+from experiments import report
+from experiments.stats import command as stats_command
 
 METHODS, SEEDS, EVALUATIONS = ("random", "bore-mlp"), (0, 3), 5
 
@@ -116,7 +118,9 @@ def test_report_and_stats_read_a_saved_folder(tmp_path, capsys):
     for name in report.OUTPUTS:
         assert (tmp_path / "report" / name).stat().st_size > 0
     assert "| random |" in (tmp_path / "report" / "table2.md").read_text()
-    stats.main([str(tmp_path / "tuned"), "--out", str(tmp_path / "stats.md"), "--resamples", "50"])
+    stats_command.main(
+        [str(tmp_path / "tuned"), "--out", str(tmp_path / "stats.md"), "--resamples", "50"]
+    )
     text = (tmp_path / "stats.md").read_text()
     assert "tuned/results.csv` (20 rows" in text and "## Asks at the search-space boundary" in text
 

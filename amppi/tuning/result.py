@@ -1,11 +1,11 @@
 """What :func:`amppi.tune` returns: the best points, the history and the tuned controller.
 
 A :class:`TuneResult` is kept on disk in a sweep's own files (:meth:`TuneResult.save`,
-:meth:`TuneResult.load`): ``results.csv`` in :mod:`experiments.result_rows`' columns
-and ``manifest.json`` with the settings, the library versions and the code revision, so
-``python -m experiments.report`` and ``python -m experiments.stats`` read a saved folder
-as they read a sweep's. Saving, loading and :meth:`TuneResult.plot` import
-:mod:`experiments` (shipped in the same distribution) on use, never at import.
+:meth:`TuneResult.load`): ``results.csv`` in :data:`amppi.records.rows.COLUMNS` and
+``manifest.json`` (:func:`amppi.records.manifest.run_manifest`) with the settings, the
+library versions and the code revision, so ``python -m experiments.report`` and
+``python -m experiments.stats`` read a saved folder as they read a sweep's.
+:meth:`TuneResult.plot` imports matplotlib (:mod:`amppi.analysis.plots`) on use.
 """
 
 from __future__ import annotations
@@ -39,6 +39,10 @@ from amppi.loop import (
     RunResult,
     make_controller,
 )
+from amppi.records import provenance
+from amppi.records.atomic import write_atomic
+from amppi.records.manifest import run_manifest, write_manifest
+from amppi.records.rows import read_results, to_csv
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -252,7 +256,7 @@ class TuneResult:
 
     def rows(self) -> list[dict]:
         """One dict per evaluation, in ``results.csv``'s columns
-        (:data:`experiments.result_rows.COLUMNS`), methods then seeds then evaluations.
+        (:data:`amppi.records.rows.COLUMNS`), methods then seeds then evaluations.
 
         ``x`` is the ``(d,)`` unit-cube point as a list, ``phi`` and ``psi`` dicts of its
         decoded values by name; ``elapsed_s`` is NaN: a tuning run times itself as a
@@ -315,7 +319,7 @@ class TuneResult:
 
     def plot(self, path: str | Path | None = None, against: str = "iteration") -> Figure:
         """Figure 3 of this run: each method's mean over seeds of the averaged cumulative
-        reward, with its bootstrap band (:func:`experiments.plots.draw_figure3`).
+        reward, with its bootstrap band (:func:`amppi.analysis.plots.draw_figure3`).
 
         Args:
             path: where to write it as a PNG too (``None``: only returned).
@@ -324,7 +328,7 @@ class TuneResult:
         Returns:
             The matplotlib ``Figure`` (a notebook shows it as the cell's value).
         """
-        from experiments import plots
+        from amppi.analysis import plots
 
         figure = plots.draw_figure3(self.rows(), against)
         if path is not None:
@@ -335,7 +339,7 @@ class TuneResult:
     def save(self, folder: str | Path) -> Path:
         """Write ``folder/results.csv`` (:meth:`rows`) and ``folder/manifest.json``.
 
-        The manifest is the sweep's (:func:`experiments.result_rows.run_manifest`): the
+        The manifest is the sweep's (:func:`amppi.records.manifest.run_manifest`): the
         settings under ``config`` (``source`` ``"amppi.tune"``, the system, methods,
         seeds, iterations, design and batch, K, T, n_e, n_s), the library versions, the
         devices, the git revision and the amppi sources' fingerprint; ``timings`` holds
@@ -345,8 +349,6 @@ class TuneResult:
         Returns:
             The folder.
         """
-        from experiments import provenance, result_rows
-
         folder = Path(folder)
         rows = self.rows()
         iterations = int(self.iteration[-1]) + 1 if self.iteration.size else 0
@@ -362,11 +364,11 @@ class TuneResult:
             **provenance.jsonable(self.config),
         }
         timings = {"compile_s": self.compile_s, "run_s": self.run_s}
-        manifest = result_rows.run_manifest(config, timings)
+        manifest = run_manifest(config, timings)
         task = {f.name: getattr(self.task, f.name) for f in dataclasses.fields(self.task)}
         manifest["task"] = provenance.jsonable({k: v for k, v in task.items() if k != "env"})
-        result_rows.write_atomic(folder / RESULTS_FILE, result_rows.to_csv(rows))
-        result_rows.write_manifest(folder / MANIFEST_FILE, manifest)
+        write_atomic(folder / RESULTS_FILE, to_csv(rows))
+        write_manifest(folder / MANIFEST_FILE, manifest)
         return folder
 
     @classmethod
@@ -383,10 +385,9 @@ class TuneResult:
             ValueError: the folder holds no saved tuning run (a sweep's folder, or
                 files missing), a user's system without ``task``, or a ``task`` whose
                 ranges do not decode the saved points to the saved phi and psi.
-            experiments.result_rows.ResultsError: ``results.csv`` is corrupt.
+            amppi.records.rows.ResultsError: ``results.csv`` is corrupt.
         """
         from amppi import envs
-        from experiments import result_rows
 
         folder = Path(folder)
         try:
@@ -410,7 +411,7 @@ class TuneResult:
 
             fields = {k: v for k, v in manifest["task"].items() if k != "name"}
             task = as_task(name, **fields)
-        rows = result_rows.read_results(folder / RESULTS_FILE)
+        rows = read_results(folder / RESULTS_FILE)
         methods, seeds = tuple(config["methods"]), tuple(config["seeds"])
         shape = (len(methods), len(seeds))
         if not rows or len(rows) % (shape[0] * shape[1]):

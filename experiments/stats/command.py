@@ -10,9 +10,11 @@ import json
 import sys
 from pathlib import Path
 
-from experiments.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
-from experiments.stats.markdown import report
-from experiments.stats.significance import DEFAULT_ALPHA
+from amppi.analysis.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
+from amppi.analysis.stats.markdown import report
+from amppi.analysis.stats.significance import DEFAULT_ALPHA
+from amppi.records import atomic
+from amppi.records import rows as result_rows
 
 __all__ = ["main"]
 
@@ -31,7 +33,6 @@ def _initial_design_size(folder: Path) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from experiments import result_rows
     from experiments.report import add_without_argument, read_sweeps
 
     parser = argparse.ArgumentParser(prog="python -m experiments.stats", description=DESCRIPTION)
@@ -50,5 +51,5 @@ def main(argv: list[str] | None = None) -> None:
         text = report(rows, sources, args.resamples, args.seed, args.level, args.alpha, first_ask)
     except (result_rows.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")
-    result_rows.write_atomic(args.out, text)
+    atomic.write_atomic(args.out, text)
     print(f"{len(rows)} rows; statistics in {args.out}", file=sys.stderr)

@@ -2,7 +2,8 @@
 
 import pytest
 
-from experiments import cell_groups, result_rows
+from amppi.records import rows as result_rows
+from experiments import cell_groups
 from experiments.cell_groups import Group, plan_groups
 from experiments.sweep import SweepConfig
 from tests.experiments.test_sweep import TINY

@@ -12,7 +12,8 @@ import jax
 import numpy as np
 import pytest
 
-from experiments import checkpoint, result_rows
+from amppi.records import rows as result_rows
+from experiments import checkpoint
 from experiments.sweep import SweepConfig, TimeBudgetReached, run_sweep, settings
 from tests.experiments.test_sweep import TINY, without_time
 
@@ -143,7 +144,7 @@ def test_settings_name_each_method_s_options():
         settings(base, "pendulum", base.methods),
         settings(tuned, "pendulum", base.methods),
     )
-    from experiments.provenance import differences
+    from amppi.records.provenance import differences
 
     assert differences(recorded, current) == [
         "methods.cmaes.options.sigma0: (absent) there, 0.3 now"

@@ -5,7 +5,9 @@ import os
 
 import pytest
 
-from experiments import plots, report, result_rows, stats, sweep_arguments
+from amppi.analysis import plots, stats
+from amppi.records import atomic
+from experiments import report, sweep_arguments
 from tests.experiments.test_plots import make_rows
 
 
@@ -17,10 +19,10 @@ def umask_027():
 
 
 def test_atomic_writes_get_the_permissions_of_the_umask(tmp_path, umask_027):
-    result_rows.write_atomic(tmp_path / "a.txt", "text\n")
+    atomic.write_atomic(tmp_path / "a.txt", "text\n")
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o640
     os.umask(0o002)
-    result_rows.write_atomic(tmp_path / "a.txt", "again\n")
+    atomic.write_atomic(tmp_path / "a.txt", "again\n")
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o664
 
 

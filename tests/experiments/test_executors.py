@@ -15,7 +15,8 @@ ray = pytest.importorskip("ray")
 # ray.init starts its processes by fork + exec, which JAX's at-fork hook warns about
 pytestmark = pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
 
-from experiments import executors, result_rows  # noqa: E402
+from amppi.records import rows as result_rows  # noqa: E402
+from experiments import executors  # noqa: E402
 from experiments.cell_groups import plan_groups  # noqa: E402
 from experiments.sweep import SweepConfig, run_group, run_sweep  # noqa: E402
 from tests.experiments.test_sweep import TINY, without_time  # noqa: E402

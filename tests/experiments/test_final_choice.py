@@ -98,7 +98,7 @@ def test_the_model_ranked_choice_is_what_the_runs_own_final_state_recommends(tin
     states the run itself ended with: the same recommendation, seed by seed."""
     import jax
 
-    from experiments import result_rows
+    from amppi.records import rows as result_rows
     from experiments.sweep import run_plan
 
     rows = result_rows.read_results(tiny_sweep / "results.csv")

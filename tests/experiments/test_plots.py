@@ -5,7 +5,9 @@ import csv
 import numpy as np
 import pytest
 
-from experiments import plots, report, result_rows, stats
+from amppi.analysis import plots, stats
+from amppi.records import rows as result_rows
+from experiments import report
 
 ITERATIONS = 4
 

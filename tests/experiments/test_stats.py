@@ -10,7 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from experiments import result_rows, stats
+from amppi.analysis import stats
+from amppi.records import rows as result_rows
+from experiments.stats import command as stats_command
 
 
 def _rows(cells: dict[tuple[str, str], np.ndarray]) -> list[dict]:
@@ -290,7 +292,7 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
                         }
                     )
     out = tmp_path / "stats.md"
-    stats.main([str(run), "--out", str(out), "--resamples", "200"])
+    stats_command.main([str(run), "--out", str(out), "--resamples", "200"])
     text = out.read_text()
     assert "results.csv` (24 rows, sha256 " in text
     assert "3 seeds: 0.12" in text
@@ -301,7 +303,7 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
     assert "## The paper's section 5.4 claims" in text
     assert "largest gap" not in text  # one system: nothing to compare the Panda's gap with
     with pytest.raises(SystemExit, match="error: .*results.csv"):
-        stats.main([str(tmp_path / "missing"), "--out", str(out)])
+        stats_command.main([str(tmp_path / "missing"), "--out", str(out)])
 
 
 def test_the_boundary_share_counts_asks_at_each_bound_after_the_design() -> None:

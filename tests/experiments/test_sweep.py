@@ -6,7 +6,8 @@ import json
 import pytest
 
 from amppi.optim import registry
-from experiments import result_rows, sweep_arguments
+from amppi.records import rows as result_rows
+from experiments import sweep_arguments
 from experiments.sweep import SweepConfig, parse_args, run_sweep
 
 TINY = dict(

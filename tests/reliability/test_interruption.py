@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import checkpoint, result_rows, sweep
+from amppi.records import atomic
+from amppi.records import rows as result_rows
+from experiments import checkpoint, sweep
 
 ARGS = (
     "--systems pendulum --methods random --seeds 4 --iterations 3 --num-initial 1 --num-episodes 2 "
@@ -28,7 +30,7 @@ REPO = Path(__file__).resolve().parents[2]
 DRIVER = textwrap.dedent(
     """
     import os, signal, sys
-    from experiments import result_rows, sweep
+    from experiments import sweep
 
     moment, argv = sys.argv[1], sys.argv[2:]
     calls = {"replace": 0}
@@ -49,7 +51,7 @@ DRIVER = textwrap.dedent(
             if calls["replace"] == target:
                 die()  # the temporary file is written and fsynced, the rename never happens
             real_replace(src, dst)
-        result_rows.os.replace = replace
+        os.replace = replace
     elif moment == "mid-chunk":  # inside the chunk of iteration 2, after its first iteration
         import numpy as np
         progress = sweep._Progress.__call__
@@ -103,14 +105,14 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(moment, tmp_path, refe
     cells = sorted((tmp_path / "cells").rglob("*.csv")) if (tmp_path / "cells").exists() else []
     if moment == "mid-cell-write":
         assert len(cells) == 2  # two cells landed whole before the kill
-        assert list(tmp_path.rglob(f"{result_rows.TEMP_PREFIX}*"))  # the half-done write is a temp
+        assert list(tmp_path.rglob(f"{atomic.TEMP_PREFIX}*"))  # the half-done write is a temp
     for cell in cells:  # whatever landed is complete
         assert len(result_rows.read_rows(cell)) == 3
 
     resumed = run_driver("none", tmp_path)
     assert resumed.returncode == 0, resumed.stderr
     assert rows_without_time(tmp_path) == reference
-    assert not list(tmp_path.rglob(f"{result_rows.TEMP_PREFIX}*"))
+    assert not list(tmp_path.rglob(f"{atomic.TEMP_PREFIX}*"))
     keys = [(r["method"], r["seed"], r["iteration"]) for r in rows_without_time(tmp_path)]
     assert len(keys) == len(set(keys)) == 4 * 3
     assert json.loads((tmp_path / "manifest.json").read_text())["config"]["seeds"] == 4

@@ -5,17 +5,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from experiments.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
-from experiments.stats.boundary import DEFAULT_TOLERANCE, BoundaryShare, boundary_shares
-from experiments.stats.claims import (
+from amppi.analysis.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
+from amppi.analysis.stats.boundary import DEFAULT_TOLERANCE, BoundaryShare, boundary_shares
+from amppi.analysis.stats.claims import (
     PAPER_LARGEST_GAP_SYSTEM,
     Claim,
     largest_gap,
     paper_claims,
 )
-from experiments.stats.curves import seed_curves
-from experiments.stats.ranking import CellStats, Summary, rank_against_best
-from experiments.stats.significance import DEFAULT_ALPHA, min_attainable_p
+from amppi.analysis.stats.curves import seed_curves
+from amppi.analysis.stats.ranking import CellStats, Summary, rank_against_best
+from amppi.analysis.stats.significance import DEFAULT_ALPHA, min_attainable_p
 
 __all__ = ["boundary_table", "claims_table", "markdown_table", "report"]
 
@@ -118,7 +118,7 @@ def claims_table(
 
 
 def boundary_table(shares: Sequence[BoundaryShare]) -> str:
-    """Markdown tables of :func:`~experiments.stats.boundary.boundary_shares`, one per system.
+    """Markdown tables of :func:`~amppi.analysis.stats.boundary.boundary_shares`, one per system.
 
     A cell reads ``low % / high %``: the share of the method's asks at the lower and at
     the upper bound of that dimension.

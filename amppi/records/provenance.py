@@ -1,6 +1,6 @@
 """What shapes a result, recorded beside it and compared before a resume reuses it.
 
-A sweep's settings record (built by :func:`experiments.sweep.settings`) names everything
+A sweep's settings record (built by the sweep's ``resume.settings``) names everything
 that changes the numbers of a (system, method, seed) cell: the system's Task fields
 (Table 1 ranges, true theta, K, T, ...), the evaluation sizes actually used, the
 iterations, the initial design, each method's options and random stream. A finished
@@ -9,8 +9,9 @@ cell keeps its record in a JSON file beside its CSV and a checkpoint in its mani
 a resume under other settings is refused with the fields named, not silently mixed.
 
 The code is fingerprinted separately (:func:`code_fingerprint`, the SHA-256 of the
-``amppi`` package's sources): a checkpoint resumed by other code would not continue
-the same run, so that is refused; a finished cell made by other code is reported.
+``amppi`` package's sources; :func:`code_record` adds the git revision): a checkpoint
+resumed by other code would not continue the same run, so that is refused; a finished
+cell made by other code is reported.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ from typing import Any
 import numpy as np
 
 import amppi
+from amppi.records import host
 
-__all__ = ["code_fingerprint", "differences", "jsonable"]
+__all__ = ["code_fingerprint", "code_record", "differences", "jsonable"]
 
 
 def jsonable(value: Any) -> Any:
@@ -67,6 +69,11 @@ def code_fingerprint() -> str:
         digest.update(str(path.relative_to(root)).encode() + b"\0")
         digest.update(path.read_bytes() + b"\0")
     return digest.hexdigest()
+
+
+def code_record() -> dict:
+    """The amppi sources' fingerprint and the checkout's git revision."""
+    return {"amppi_sha256": code_fingerprint(), "git": host.git_revision()}
 
 
 _ABSENT = object()

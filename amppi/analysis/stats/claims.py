@@ -7,9 +7,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from experiments.stats.bootstrap import DEFAULT_LEVEL, percentile_interval
-from experiments.stats.ranking import CellStats, compare
-from experiments.stats.significance import DEFAULT_ALPHA, holm_adjust
+from amppi.analysis.stats.bootstrap import DEFAULT_LEVEL, percentile_interval
+from amppi.analysis.stats.ranking import CellStats, compare
+from amppi.analysis.stats.significance import DEFAULT_ALPHA, holm_adjust
 
 __all__ = [
     "PAPER_BEHIND",
@@ -23,9 +23,13 @@ __all__ = [
     "paper_claims",
 ]
 
+#: The paper's BORE methods (section 5.4: ahead of GP-BO).
 PAPER_BORE = ("bore-mlp", "bore-rf")
+#: The paper's GP-BO methods.
 PAPER_GP = ("gp-homo", "gp-hetero")
+#: The methods the paper finds behind the model-based ones.
 PAPER_BEHIND = ("tpe", "cmaes")
+#: The system where the paper reports BORE's largest gap over GP-BO.
 PAPER_LARGEST_GAP_SYSTEM = "panda_reach"
 
 
@@ -39,7 +43,7 @@ class Claim:
         relative, rel_low, rel_high: the difference over ``|mean(behind)|``, to set
             systems of different reward scales side by side.
         paired: whether the rank test paired the seeds (Wilcoxon signed-rank) or not
-            (Mann-Whitney U); see :func:`~experiments.stats.ranking.compare`.
+            (Mann-Whitney U); see :func:`~amppi.analysis.stats.ranking.compare`.
         p: one-sided rank-test p that ``ahead`` is ahead; ``p_reversed`` the other way.
         p_adjusted, p_reversed_adjusted: the same after Holm's correction over the
             claim's family (:func:`adjust_family`); equal to the raw p for a claim

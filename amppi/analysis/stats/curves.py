@@ -24,14 +24,15 @@ import numpy as np
 
 __all__ = ["AGAINST", "Cell", "areas", "averaged_cumulative_reward", "end_points", "seed_curves"]
 
-AGAINST = ("iteration", "evaluation")  # Figure 3's x axis
+#: Figure 3's x axis: iterations or evaluations.
+AGAINST = ("iteration", "evaluation")
 
 
 def averaged_cumulative_reward(g: np.ndarray) -> np.ndarray:
     """``(1/t') sum_{i <= t'} g_i`` for ``t' = 1..n`` along the last axis (section 5.4).
 
     Failed (non-finite) evaluations are left out of both the sum and the count, as
-    :func:`experiments.plots.averaged_cumulative_reward` does; the curve is NaN until
+    :func:`amppi.analysis.plots.averaged_cumulative_reward` does; the curve is NaN until
     the first finite ``g``.
 
     Args:
@@ -99,7 +100,7 @@ def _expected_index(keys: set[tuple[int, int]]) -> list[tuple[int, int]]:
 
 
 def seed_curves(rows: Iterable[dict]) -> dict[tuple[str, str], Cell]:
-    """Group results rows (:func:`experiments.result_rows.read_results`) into cells.
+    """Group results rows (:func:`amppi.records.rows.read_results`) into cells.
 
     A row is one evaluation, ``(iteration, batch_index)`` (``batch_index`` 0 where
     absent: one per iteration).

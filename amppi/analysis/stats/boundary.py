@@ -19,6 +19,7 @@ import numpy as np
 
 __all__ = ["DEFAULT_TOLERANCE", "BoundaryShare", "boundary_shares", "dimension_names"]
 
+#: How near a bound of the unit cube an ask counts as at it.
 DEFAULT_TOLERANCE = 0.01
 
 
@@ -77,7 +78,7 @@ def boundary_shares(
     """Per (system, method), the share of asks within ``tolerance`` of each bound.
 
     Args:
-        rows: results rows (:func:`experiments.result_rows.read_results`), ``x`` in
+        rows: results rows (:func:`amppi.records.rows.read_results`), ``x`` in
             ``[0, 1]^d``.
         first_ask: the first iteration a method chose its point (the initial design's
             size); earlier rows are the design every method shares, left out.

@@ -33,6 +33,7 @@ __all__ = [
     "rank_test_p",
 ]
 
+#: The rank tests' level.
 DEFAULT_ALPHA = 0.05
 
 

@@ -11,15 +11,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from experiments.stats.bootstrap import (
+from amppi.analysis.stats.bootstrap import (
     DEFAULT_LEVEL,
     DEFAULT_RESAMPLES,
     bootstrap_means,
     cell_rng,
     percentile_interval,
 )
-from experiments.stats.curves import Cell, areas, end_points
-from experiments.stats.significance import paired_test_p, probability_ahead, rank_test_p
+from amppi.analysis.stats.curves import Cell, areas, end_points
+from amppi.analysis.stats.significance import paired_test_p, probability_ahead, rank_test_p
 
 __all__ = ["CellStats", "Summary", "compare", "rank_against_best"]
 
@@ -46,15 +46,16 @@ class Summary:
 
     @property
     def n(self) -> int:
+        """The number of seeds summarised."""
         return int(self.values.size)
 
 
 def compare(ahead: Summary, behind: Summary, higher_is_better: bool = True) -> tuple[float, bool]:
     """One-sided p that ``ahead``'s seeds beat ``behind``'s, and whether it was paired.
 
-    Paired (:func:`~experiments.stats.significance.paired_test_p`) on the seeds both
+    Paired (:func:`~amppi.analysis.stats.significance.paired_test_p`) on the seeds both
     hold when they share at least one seed, as a sweep's methods do (common random
-    numbers); else unpaired (:func:`~experiments.stats.significance.rank_test_p`).
+    numbers); else unpaired (:func:`~amppi.analysis.stats.significance.rank_test_p`).
     """
     common, ia, ib = np.intersect1d(ahead.seeds, behind.seeds, return_indices=True)
     if common.size:

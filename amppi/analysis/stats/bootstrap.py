@@ -5,7 +5,7 @@ generator seeded by ``(seed, system, method, what)`` (:func:`cell_rng`), so a ce
 interval does not change when other cells are added. The percentile bootstrap
 under-covers with few seeds (with 3 seeds there are only 10 distinct resamples); read
 its intervals beside the seed count and the rank test
-(:mod:`experiments.stats.significance`).
+(:mod:`amppi.analysis.stats.significance`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import zlib
 
 import numpy as np
 
-from experiments.stats.curves import AGAINST, Cell
+from amppi.analysis.stats.curves import AGAINST, Cell
 
 __all__ = [
     "DEFAULT_LEVEL",
@@ -27,7 +27,9 @@ __all__ = [
     "percentile_interval",
 ]
 
+#: Bootstrap resamples of the seeds per interval.
 DEFAULT_RESAMPLES = 2000
+#: The intervals' coverage.
 DEFAULT_LEVEL = 0.95
 
 

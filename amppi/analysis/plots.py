@@ -1,8 +1,8 @@
 """Figure 3 (averaged cumulative reward per iteration) and Table 2 (the optima found).
 
-Both read the per-seed curves of :func:`experiments.stats.seed_curves`: Figure 3 draws
+Both read the per-seed curves of :func:`amppi.analysis.stats.seed_curves`: Figure 3 draws
 each method's mean over seeds with its percentile-bootstrap 95 % band
-(:func:`experiments.stats.mean_curve_interval`), and Table 2's Figure 3 column gives the
+(:func:`amppi.analysis.stats.mean_curve_interval`), and Table 2's Figure 3 column gives the
 end point's mean with its bootstrap interval, the same numbers as ``stats.md``'s table.
 """
 
@@ -16,8 +16,8 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments import stats
-from experiments.stats import averaged_cumulative_reward
+from amppi.analysis import stats
+from amppi.analysis.stats import averaged_cumulative_reward
 
 __all__ = [
     "TABLE2_LEGEND",
@@ -56,7 +56,7 @@ def caption(
 
 
 def _curves(rows: Iterable[dict]) -> dict[str, dict[str, stats.Cell]]:
-    """system -> method -> its seeds' curves (:func:`experiments.stats.seed_curves`).
+    """system -> method -> its seeds' curves (:func:`amppi.analysis.stats.seed_curves`).
 
     Raises:
         ValueError: a row appears twice, or a cell's seeds hold different iterations.
@@ -99,7 +99,7 @@ def draw_figure3(rows: list[dict], against: str = "iteration") -> Figure:
     nor changes a backend (a notebook shows it as the cell's value).
 
     Raises:
-        ValueError: as :func:`experiments.stats.seed_curves`, or an unknown ``against``.
+        ValueError: as :func:`amppi.analysis.stats.seed_curves`, or an unknown ``against``.
     """
     if against not in stats.AGAINST:
         raise ValueError(f"against must be one of {', '.join(stats.AGAINST)}, got {against!r}")
@@ -155,10 +155,10 @@ def table2(rows: list[dict]) -> str:
     R_max is the best g over all seeds and evaluations; "seeds' best" gives the mean ± std
     over seeds of each seed's best g, and "Fig. 3 at n" Figure 3's end point: the mean over
     seeds of ``(1/n) sum_i g_i`` over each seed's ``n`` iterations, with its percentile
-    bootstrap 95 % interval (:func:`experiments.stats.rank_against_best`, as ``stats.md``).
+    bootstrap 95 % interval (:func:`amppi.analysis.stats.rank_against_best`, as ``stats.md``).
 
     Raises:
-        ValueError: as :func:`experiments.stats.seed_curves`.
+        ValueError: as :func:`amppi.analysis.stats.seed_curves`.
     """
     ranked = stats.rank_against_best(stats.seed_curves(rows), level=LEVEL)
     end = {(s.system, s.method): s.end for cells in ranked.values() for s in cells}
