@@ -8,4 +8,5 @@
   the fingerprint of the amppi sources.
 - :mod:`~amppi.records.host`: the devices, host, libraries and checkout.
 - :mod:`~amppi.records.atomic`: files written whole or not at all.
+- :mod:`~amppi.records.lock`: one writer per run folder (an OS file lock).
 """
