@@ -7,7 +7,16 @@ from types import ModuleType
 
 from amppi.envs.base import Env, Task
 
-__all__ = ["MJX_SYSTEMS", "NAMES", "Env", "Task", "make", "solver_settings", "system_module"]
+__all__ = [
+    "MJX_SYSTEMS",
+    "NAMES",
+    "Env",
+    "Task",
+    "make",
+    "physics",
+    "solver_settings",
+    "system_module",
+]
 
 # name -> module under amppi.envs that defines ``make_task(**overrides) -> Task``
 _MODULES = {
@@ -78,3 +87,24 @@ def solver_settings(name: str, solver: object = None) -> dict | None:
     settings = mjx_common.resolve_solver(choice, module.SOLVERS)
     preset = choice if isinstance(choice, str) else None
     return {"preset": preset, **mjx_common.solver_options(module.load_model(settings))}
+
+
+def physics(name: str, impl: str | None = None) -> str | None:
+    """The physics system ``name`` runs on under ``impl`` (as :func:`make` resolves it).
+
+    For manifests and settings records: ``"c"``, ``"jax"`` or ``"warp"`` for a MuJoCo
+    system (:data:`MJX_SYSTEMS`; ``None`` resolves by where JAX runs), ``None`` for the
+    others (which take no ``impl``).
+
+    Raises:
+        ValueError: for an unknown system or implementation, or an ``impl`` for a system
+            without one.
+    """
+    system_module(name)
+    if name not in MJX_SYSTEMS:
+        if impl is not None:
+            raise ValueError(f"system {name!r} has one physics; impl= applies to {MJX_SYSTEMS}")
+        return None
+    from amppi.envs import mjx_common
+
+    return mjx_common.resolve_impl(impl)

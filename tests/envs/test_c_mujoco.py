@@ -168,3 +168,15 @@ def test_a_diverging_world_is_nan_not_reset():
     assert finite.tolist() == [True, False, False]
     again = step(jax.tree.map(lambda x: x[1], stepped), jnp.ones(6), thetas)
     assert not np.isfinite(np.asarray(again.physics)).any()  # NaN in, NaN out
+
+
+def test_the_physics_a_system_runs_on_is_named_for_records():
+    from amppi import envs
+
+    assert envs.physics("half_cheetah") == ("c" if jax.default_backend() == "cpu" else "jax")
+    assert envs.physics("fetch_reach", "jax") == "jax"
+    assert envs.physics("pendulum") is None
+    with pytest.raises(ValueError, match="has one physics"):
+        envs.physics("pendulum", "c")
+    with pytest.raises(ValueError, match="impl must be one of"):
+        envs.physics("fetch_reach", "mjx")
