@@ -1,6 +1,6 @@
 """amppi: adaptive MPPI, its temperature, noise and model distribution tuned by BORE.
 
-Importing it sets the XLA flags the CPU needs (:mod:`amppi.runtime.xla_flags`), so import amppi
+Importing it sets the XLA flags the CPU needs (:mod:`amppi.workarounds.xla_flags`), so import amppi
 before JAX's first computation.
 
 ``amppi.tune(system, methods, ...)`` runs that tuning on one system in one call
@@ -9,9 +9,9 @@ before JAX's first computation.
 (a simulator JAX cannot trace). They are imported on first use, so ``import amppi`` stays cheap.
 """
 
-from amppi.runtime import xla_flags as _xla_flags
+from amppi.workarounds import xla_flags as _xla_flags
 
-# Before anything imports jax: the CPU's XLA flags (amppi.runtime.xla_flags;
+# Before anything imports jax: the CPU's XLA flags (amppi.workarounds.xla_flags;
 # AMPPI_XLA_FLAGS=0 skips).
 _xla_flags.configure_on_import()
 

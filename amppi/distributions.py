@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from amppi.checks import check_choice
+
 __all__ = [
     "THETA_SAMPLERS",
     "GammaParams",
@@ -158,12 +160,11 @@ def sample_theta(
     Raises:
         ValueError: an unknown ``sampler``.
     """
+    check_choice("sampler", sampler, THETA_SAMPLERS)
     alpha, beta = gamma_shape_rate(psi)
     shape = (num, alpha.shape[0])
     if sampler == "jax":
         standard = jax.random.gamma(key, alpha, shape=shape, dtype=alpha.dtype)
-    elif sampler == "marsaglia-tsang":
+    else:  # "marsaglia-tsang"
         standard = standard_gamma_mt(key, alpha, shape)
-    else:
-        raise ValueError(f"sampler must be one of {THETA_SAMPLERS}, got {sampler!r}")
     return standard / beta

@@ -1,4 +1,5 @@
-"""Build the API reference pages of ``amppi`` and ``experiments`` from their docstrings.
+"""Build the API reference pages of ``amppi`` (the study in :mod:`amppi.study` included)
+from its docstrings; ``experiments/`` holds only thin command-line entries.
 
 Run from the repository root (pdoc comes with the ``docs`` extra)::
 
@@ -27,7 +28,9 @@ from pathlib import Path
 import pdoc
 import pdoc.render
 
-PACKAGES = ("amppi", "experiments")
+PACKAGES = ("amppi",)
+#: Old names kept for old imports, each an alias of the module that replaced it.
+DEPRECATED = ("amppi.loop", "amppi.runtime", "amppi.tuning.builder")
 
 
 def modules_to_name(package: str) -> list[str]:
@@ -38,6 +41,8 @@ def modules_to_name(package: str) -> list[str]:
     for info in pkgutil.walk_packages(root.__path__, prefix=f"{package}."):
         parent, _, child = info.name.rpartition(".")
         if any(part.startswith("_") for part in info.name.split(".")):
+            continue
+        if any(info.name == d or info.name.startswith(d + ".") for d in DEPRECATED):
             continue
         exported = getattr(importlib.import_module(parent), "__all__", None)
         if exported is not None and child not in exported:

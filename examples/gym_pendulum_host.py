@@ -24,7 +24,7 @@ import amppi
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import make
-from amppi.loop import make_controller
+from amppi.outer_loop import make_controller
 
 
 def to_state(observation: np.ndarray) -> np.ndarray:

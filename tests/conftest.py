@@ -2,11 +2,11 @@
 
 import os
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 xla_flags.configure()  # before JAX starts: MJX on the CPU needs fusion emitters off
 # MuJoCo picks its OpenGL backend when first imported: offscreen rendering
-# (experiments/render.py) needs it chosen before any test imports mujoco.
+# (amppi/study/render.py) needs it chosen before any test imports mujoco.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import jax  # noqa: E402

@@ -16,8 +16,8 @@ import numpy as np
 from amppi import envs, multi_device
 from amppi.control import MPPIConfig, MPPIParams, mppi
 from amppi.distributions import GammaParams
-from amppi.loop import EvalConfig, make_run
 from amppi.optim import registry as optim
+from amppi.outer_loop import EvalConfig, make_run
 
 jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_CACHE_DIR", ".jax_cache"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -24,9 +24,10 @@ PACKAGE = ROOT / "amppi"
 
 #: The rooms from the top down: each may import the rooms after it, never those before.
 ROOMS = (
+    "study",  # the sweep, its resume and executors, report, final choice, render
     "integrations",  # adapters to other tools (Optuna)
-    "tuning",  # amppi.tune, tune_host, TuneResult, the run's builder
-    "loop",  # Algorithm 3: g and the scan over iterations
+    "tuning",  # amppi.tune, tune_host, TuneResult
+    "outer_loop",  # Algorithm 3: g, the scan over iterations, the run's builder
     "records",  # results.csv, manifests, provenance
     "analysis",  # statistics, Figure 3 and Table 2
     "multi_device",
@@ -35,10 +36,12 @@ ROOMS = (
     "optim",
     "spaces",
     "distributions",
-    "runtime",  # XLA flags, LAPACK off the thread pool
+    "workarounds",  # XLA flags, LAPACK off the thread pool
+    "checks",  # argument checks
+    "defaults",  # defaults shared by several rooms
 )
 #: Old names kept for old imports: each forwards to the room that replaced it.
-DEPRECATED: dict[str, str] = {}
+DEPRECATED = {"loop": "outer_loop", "runtime": "workarounds"}
 
 
 def _module_name(path: Path) -> str:

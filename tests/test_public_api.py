@@ -5,7 +5,7 @@
 with a ``#:`` comment above it or a string below it, or a re-export of a documented name.
 (b) runs the ``>>>`` examples listed in ``DOCTESTS``: eager JAX on arrays of a few
 entries, nothing compiled beyond single operations. Examples that compile (``amppi.tune``,
-``amppi.control.mppi``, ``amppi.control.realtime``, ``amppi.loop.make_run``,
+``amppi.control.mppi``, ``amppi.control.realtime``, ``amppi.outer_loop.make_run``,
 ``amppi.optim.minimize``) are ``Example::`` literal blocks; they and the ``>>>`` examples
 of ``SLOW_DOCTESTS`` run with the slow tests (``pytest -m slow``, minutes). The default
 part takes about 3 s of pytest time on the 2-core CI machine, half of it JAX's first
@@ -170,14 +170,14 @@ def test_every_example_is_listed():
     for module in MODULES:
         for name, doc in _docstrings(module):
             assert name in listed or ">>>" not in doc, f"{name}: unlisted >>> example"
-    assert "amppi.tuning.tune" in BLOCKS and "amppi.control.mppi.mppi" in BLOCKS
+    assert "amppi.tuning.compiled.tune" in BLOCKS and "amppi.control.mppi.mppi" in BLOCKS
 
 
 @functools.cache
 def _tuned() -> dict:
     """The namespace after :func:`amppi.tune`'s example: other examples use its ``result``."""
     namespace = {"__name__": "example"}
-    exec(BLOCKS["amppi.tuning.tune"], namespace)
+    exec(BLOCKS["amppi.tuning.compiled.tune"], namespace)
     return namespace
 
 

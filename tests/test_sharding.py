@@ -16,7 +16,7 @@ import pytest
 
 from amppi import multi_device
 from amppi.control import MPPIConfig
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -10,11 +10,10 @@ import pytest
 from matplotlib.figure import Figure
 
 from amppi import envs
-from amppi.loop import EvalConfig, RunResult
+from amppi.outer_loop import EvalConfig, RunResult
 from amppi.records import rows as result_rows
+from amppi.study import report, stats_command
 from amppi.tuning.result import TuneResult, best_point, row_iterations
-from experiments import report
-from experiments.stats import command as stats_command
 
 METHODS, SEEDS, EVALUATIONS = ("random", "bore-mlp"), (0, 3), 5
 

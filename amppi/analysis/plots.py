@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 
 from amppi.analysis import stats
 from amppi.analysis.stats import averaged_cumulative_reward
+from amppi.checks import check_choice
 
 __all__ = [
     "TABLE2_LEGEND",
@@ -101,8 +102,7 @@ def draw_figure3(rows: list[dict], against: str = "iteration") -> Figure:
     Raises:
         ValueError: as :func:`amppi.analysis.stats.seed_curves`, or an unknown ``against``.
     """
-    if against not in stats.AGAINST:
-        raise ValueError(f"against must be one of {', '.join(stats.AGAINST)}, got {against!r}")
+    check_choice("against", against, stats.AGAINST)
     curves = _curves(rows)
     systems = sorted(curves)
     batched = any(c.batch > 1 for cells in curves.values() for c in cells.values())

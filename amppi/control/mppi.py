@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from amppi.checks import check_choice, check_int
 from amppi.distributions import THETA_SAMPLERS, GammaParams, sample_theta
 
 __all__ = [
@@ -94,9 +95,7 @@ class MPPIConfig:
 
     def __post_init__(self) -> None:
         for field in ("num_samples", "horizon"):
-            value = getattr(self, field)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"MPPIConfig.{field} must be an int >= 1, got {value!r}")
+            check_int(f"MPPIConfig.{field}", getattr(self, field), 1)
         low, high = tuple(self.action_low), tuple(self.action_high)
         if not low or len(low) != len(high):
             raise ValueError(
@@ -117,11 +116,7 @@ class MPPIConfig:
                 f"MPPIConfig.rollout_sharding must be a jax.sharding.Sharding or None, "
                 f"got {self.rollout_sharding!r}"
             )
-        if self.theta_sampler not in THETA_SAMPLERS:
-            raise ValueError(
-                f"MPPIConfig.theta_sampler must be one of {THETA_SAMPLERS}, "
-                f"got {self.theta_sampler!r}"
-            )
+        check_choice("MPPIConfig.theta_sampler", self.theta_sampler, THETA_SAMPLERS)
         object.__setattr__(self, "action_low", tuple(float(v) for v in low))
         object.__setattr__(self, "action_high", tuple(float(v) for v in high))
 
@@ -401,7 +396,7 @@ def mppi(
         :class:`MPPIParams` and psi as :class:`GammaParams`; it returns the action
         ``(A,)`` to apply, the next controller state and :class:`MPPIInfo`.
 
-    :func:`amppi.loop.make_controller` builds the same from a :class:`~amppi.envs.Task`.
+    :func:`amppi.outer_loop.make_controller` builds the same from a :class:`~amppi.envs.Task`.
 
     The first trace of ``step`` for a state of new shapes checks the model on those
     shapes (:func:`check_model`): a ``dynamics`` that changes the state's shape, or a

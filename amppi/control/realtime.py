@@ -166,7 +166,7 @@ def realtime(
 
     Args:
         controller: an MPPI controller (:func:`amppi.control.mppi` or
-            :func:`amppi.loop.make_controller`).
+            :func:`amppi.outer_loop.make_controller`).
         example_observation: a state of the shapes and dtypes the real loop will pass
             (host or device arrays); its values are not used.
         example_params, example_psi: phi and psi of the shapes the real loop will use
@@ -185,7 +185,7 @@ def realtime(
         from amppi.control import MPPIParams, realtime
         from amppi.distributions import GammaParams
         from amppi.envs import make
-        from amppi.loop import make_controller
+        from amppi.outer_loop import make_controller
 
         task = make("pendulum")
         params = MPPIParams.create(temperature=1.0, noise_std=3.0)

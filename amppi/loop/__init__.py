@@ -1,50 +1,10 @@
-"""Algorithm 3 on a task: the objective g (:mod:`~amppi.loop.objective`) and the run of
-optimisers that tune it (:mod:`~amppi.loop.run`).
+"""Deprecated: the old name of :mod:`amppi.outer_loop` (Algorithm 3: g, the scan over
+iterations, and the run's builder). Its names stay importable from here; import them
+from :mod:`amppi.outer_loop`."""
 
-- :mod:`amppi.loop.objective`: :class:`EvalConfig` (the evaluation's sizes, resolved
-  once against the task), MPPI for a task (:func:`make_controller`) and
-  ``g(phi, psi)`` (:func:`make_evaluate`), with one recorded episode
-  (:func:`make_trajectory`).
-- :mod:`amppi.loop.run`: the outer loop, :func:`make_run` and its resumable chunks
-  :func:`make_chunked_run`, and their histories (:class:`RunResult`).
-"""
+import warnings
 
-from amppi.loop.objective import (
-    TASK_SIZES,
-    EvalConfig,
-    EvalMetrics,
-    Trajectory,
-    make_controller,
-    make_evaluate,
-    make_trajectory,
-)
-from amppi.loop.run import (
-    INITIAL_DESIGNS,
-    ChunkedRun,
-    RunCarry,
-    RunResult,
-    concatenate,
-    design_size,
-    evaluations,
-    make_chunked_run,
-    make_run,
-)
+from amppi.outer_loop import *  # noqa: F403
+from amppi.outer_loop import __all__  # noqa: F401
 
-__all__ = [
-    "INITIAL_DESIGNS",
-    "TASK_SIZES",
-    "ChunkedRun",
-    "EvalConfig",
-    "EvalMetrics",
-    "RunCarry",
-    "RunResult",
-    "Trajectory",
-    "concatenate",
-    "design_size",
-    "evaluations",
-    "make_chunked_run",
-    "make_controller",
-    "make_evaluate",
-    "make_run",
-    "make_trajectory",
-]
+warnings.warn("amppi.loop is deprecated: import amppi.outer_loop", DeprecationWarning, stacklevel=2)

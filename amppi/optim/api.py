@@ -122,10 +122,8 @@ def minimize(
             infinities count as failed evaluations.
         bounds: ``[(low, high), ...]`` per dimension, or a :class:`~amppi.spaces.Box`
             (which may have log-scaled dimensions).
-        method: a name of :data:`amppi.optim.registry.NAMES`; the default,
-            ``bore-mlp-local`` (our BORE-MLP variant; its regrets on the synthetic
-            benchmarks are in ``benchmarks/RESULTS.md``), keeps this function's
-            optimiser from when that one was named ``bore-mlp``.
+        method: a name of :data:`amppi.optim.registry.NAMES`; the default is
+            ``bore-mlp-local``, our BORE-MLP variant (``docs/provenance.md``).
         budget: number of evaluations.
         seed: seed of the optimiser's random stream.
         **options: the optimiser factory's keyword options (hashable values).

@@ -22,8 +22,8 @@ Shared pieces, composed by the factories so that each file keeps only what is it
 - :func:`forwards_options`: a factory that passes ``**options`` on to another shows
   that one's keyword options in its signature, so ``inspect.signature`` (and
   :func:`amppi.optim.registry.make`) sees every option a name accepts;
-- ``check_*``: argument checks that raise ``ValueError`` naming the field and value
-  (booleans are never numbers here).
+- :func:`check_sizes`: a factory's static sizes; the other ``check_*`` are
+  :mod:`amppi.checks`', re-exported here.
 
 Initial design: a factory built with ``num_initial = N`` treats the first ``N`` points
 it is told as its initial design, whether it asked for them (uniform points) or the
@@ -33,14 +33,20 @@ caller chose and told them before any ask; nothing assumes that a told point was
 from __future__ import annotations
 
 import inspect
-import math
-import numbers
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
+
+from amppi.checks import (
+    check_at_most,
+    check_int,
+    check_non_negative,
+    check_positive,
+    check_probability,
+)
 
 if TYPE_CHECKING:
     from amppi.optim.pretraining import Pretraining
@@ -165,42 +171,6 @@ def valid_mask(obs: Observations) -> Bool[Array, " capacity"]:
 def uniform(key: Array, dim: int) -> Float[Array, " d"]:
     """A uniform random point of the unit cube, ``(dim,)``."""
     return jax.random.uniform(key, (dim,))
-
-
-def _is_real(value: object) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
-def check_int(name: str, value: object, low: int) -> None:
-    """``value`` is an int (not a bool) ``>= low``, else ``ValueError`` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
-
-
-def check_positive(name: str, value: object) -> None:
-    """``value`` is a finite real number ``> 0`` (not a bool)."""
-    if not (_is_real(value) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-
-
-def check_non_negative(name: str, value: object) -> None:
-    """``value`` is a finite real number ``>= 0`` (not a bool)."""
-    if not (_is_real(value) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
-def check_probability(name: str, value: object, *, zero: bool = False) -> None:
-    """``value`` is a real number in ``(0, 1)``, or in ``[0, 1)`` with ``zero=True``."""
-    low_ok = _is_real(value) and (value >= 0 if zero else value > 0)
-    if not (low_ok and value < 1):
-        interval = "[0, 1)" if zero else "(0, 1)"
-        raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
-
-
-def check_at_most(name: str, value: int, limit_name: str, limit: int) -> None:
-    """``value <= limit``, where ``limit`` is the value of the field ``limit_name``."""
-    if value > limit:
-        raise ValueError(f"{name} must be <= {limit_name} ({limit}), got {value!r}")
 
 
 def check_sizes(dim: int, budget: int, num_initial: int) -> None:

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from amppi.checks import check_choice
 from amppi.optim.base import Observations, Optimiser, OptState, check_int, valid_mask
 
 __all__ = [
@@ -104,8 +105,7 @@ def with_batch_rule(
     Raises:
         ValueError: naming ``batch_rule`` for another value.
     """
-    if rule not in BATCH_RULES:
-        raise ValueError(f"batch_rule must be one of {', '.join(BATCH_RULES)}, got {rule!r}")
+    check_choice("batch_rule", rule, BATCH_RULES)
     if rule == "independent":
         return opt._replace(ask_batch=None)
     return opt._replace(ask_batch=constant_liar(opt, observations))

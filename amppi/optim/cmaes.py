@@ -54,7 +54,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from amppi.optim.base import Optimiser, check_int, check_positive, check_sizes, uniform
-from amppi.runtime import linalg
+from amppi.workarounds import linalg
 
 __all__ = [
     "CMAESState",

@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 #: ``fold_in(run key, PRETRAIN_STREAM)`` is the pre-collection's stream (the initial
-#: design's is ``0x7FFFFFFF``, :data:`amppi.loop.run.DESIGN_STREAM`).
+#: design's is ``0x7FFFFFFF``, :data:`amppi.outer_loop.run.DESIGN_STREAM`).
 PRETRAIN_STREAM = 0x7FFFFFFE
 
 

@@ -22,14 +22,14 @@ _FACTORIES: dict[str, str] = {
     "random": "amppi.optim.random_search:make_random",
     "bore-mlp": "amppi.optim.bore:make_bore_mlp",
     "bore-rf": "amppi.optim.bore:make_bore_rf",
-    "gp-homo": "amppi.optim.gp_bo:make_gp_homo",
-    "gp-hetero": "amppi.optim.gp_bo:make_gp_hetero",
+    "gp-homo": "amppi.optim.gp.factories:make_gp_homo",
+    "gp-hetero": "amppi.optim.gp.factories:make_gp_hetero",
     "tpe": "amppi.optim.tpe:make_tpe",
     "cmaes": "amppi.optim.cmaes:make_cmaes",
     "bore-mlp-local": "amppi.optim.bore:make_bore_mlp_local",
     "bore-rf-cap": "amppi.optim.bore:make_bore_rf_cap",
-    "gp-homo-map": "amppi.optim.gp_bo:make_gp_homo_map",
-    "gp-hetero-map": "amppi.optim.gp_bo:make_gp_hetero_map",
+    "gp-homo-map": "amppi.optim.gp.factories:make_gp_homo_map",
+    "gp-hetero-map": "amppi.optim.gp.factories:make_gp_hetero_map",
 }
 
 #: Every optimiser name, the paper's seven first (``random`` included), then our variants.

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from jax.scipy.special import log_ndtr, logsumexp
 from jaxtyping import Array, Bool, Float
 
+from amppi.defaults import NUM_INITIAL
 from amppi.optim.base import (
     Observations,
     Optimiser,
@@ -155,7 +156,7 @@ def make_tpe(
     dim: int,
     budget: int,
     *,
-    num_initial: int = 5,
+    num_initial: int = NUM_INITIAL,
     gamma: float = 0.5,
     num_candidates: int = 24,
     prior_weight: float = 1.0,

@@ -1,6 +1,3 @@
-"""Workarounds for the runtime under amppi, apart from the domain modules.
-
-- :mod:`~amppi.runtime.xla_flags`: the XLA flags the CPU needs, applied on ``import amppi``.
-- :mod:`~amppi.runtime.linalg`: Cholesky solves that keep amppi's own LAPACK calls off
-  XLA's CPU thread pool, where batched LAPACK can deadlock jaxlib 0.10.
-"""
+"""Deprecated: the old name of :mod:`amppi.workarounds` (the XLA flags and LAPACK
+workarounds); :mod:`amppi.runtime.xla_flags` and :mod:`amppi.runtime.linalg` stay
+importable, each the module of :mod:`amppi.workarounds` it was."""

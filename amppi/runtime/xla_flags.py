@@ -1,113 +1,14 @@
-"""XLA flags that must be set before JAX starts, chosen for the platform it will use.
+"""Deprecated: the old name of :mod:`amppi.workarounds.xla_flags`,
+kept for old imports (imported, this name is that module)."""
 
-MJX's deep kinematic chains run ~1000x slower on the CPU with XLA's fusion emitters
-on (a Panda step 1.4 s instead of 3 ms), so CPU runs turn them off. The flag is
-unknown to GPU builds of XLA, which abort on it, so it is only set where no CUDA
-plugin for jaxlib is installed.
-
-Long CPU runs hung inside jaxlib 0.10.2's runtime. The cause found in the GP-BO sweeps'
-hangs on 2026-12-16 is a deadlock of its batched LAPACK kernels on XLA's thread pool,
-which :mod:`amppi.runtime.linalg` avoids (earlier hangs were not re-examined). Before it was
-found, turning XNNPACK off (:data:`JAXLIB_0_10_CPU_FLAGS`, set for jaxlib 0.10 only) had
-let 4 of 4 long sweeps finish against 3 of 7; the flags stay so that CPU results keep
-their values.
-``experiments.watchdog`` still restarts a sweep that stalls, and it resumes.
-
-``import amppi`` applies them (:func:`configure_on_import`): XLA reads ``XLA_FLAGS``
-when JAX starts its backend (the first device query or computation), not when ``jax``
-is imported, so importing amppi after ``import jax`` still works. Where JAX has already
-started, the flags can no longer take effect and one warning says so. Set
-``AMPPI_XLA_FLAGS=0`` to leave ``XLA_FLAGS`` alone.
-"""
-
-from __future__ import annotations
-
-import functools
-import os
 import sys
 import warnings
-from importlib import metadata
 
-__all__ = [
-    "CPU_FLAGS",
-    "JAXLIB_0_10_CPU_FLAGS",
-    "OPT_OUT",
-    "compilation_cache_dir",
-    "configure",
-    "configure_on_import",
-    "cpu_flags",
-]
+from amppi.workarounds import xla_flags
 
-#: Set on every CPU run: XLA's fusion emitters off (the module docstring).
-CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false"
-#: Added on CPU runs under jaxlib 0.10: XNNPACK off (the module docstring says why).
-JAXLIB_0_10_CPU_FLAGS = (
-    "--xla_cpu_use_xnnpack=false --xla_cpu_experimental_xnn_fusion_type= "
-    "--xla_cpu_experimental_ynn_fusion_type="
+warnings.warn(
+    "amppi.runtime.xla_flags is deprecated: import amppi.workarounds.xla_flags",
+    DeprecationWarning,
+    stacklevel=2,
 )
-
-
-#: The environment variable that, set to ``0``, keeps ``import amppi`` off ``XLA_FLAGS``.
-OPT_OUT = "AMPPI_XLA_FLAGS"
-
-
-@functools.cache
-def has_cuda_plugin() -> bool:
-    return any(
-        (dist.metadata["Name"] or "").lower().replace("_", "-").startswith("jax-cuda")
-        for dist in metadata.distributions()
-    )
-
-
-def cpu_flags() -> str:
-    """The CPU flags for the installed jaxlib."""
-    try:
-        jaxlib = metadata.version("jaxlib")
-    except metadata.PackageNotFoundError:
-        jaxlib = ""
-    return f"{CPU_FLAGS} {JAXLIB_0_10_CPU_FLAGS}" if jaxlib.startswith("0.10.") else CPU_FLAGS
-
-
-def configure() -> None:
-    """Add the CPU flags to ``XLA_FLAGS`` unless a CUDA plugin is installed (call before jax)."""
-    flags = cpu_flags()
-    if has_cuda_plugin() or flags in os.environ.get("XLA_FLAGS", ""):
-        return
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip()
-
-
-def jax_started() -> bool:
-    """Whether JAX has started a backend in this process (it has read ``XLA_FLAGS``)."""
-    bridge = sys.modules.get("jax._src.xla_bridge")
-    return bool(getattr(bridge, "_backends", None))
-
-
-def configure_on_import() -> None:
-    """:func:`configure`, run by ``import amppi``; warns once where JAX has already
-    started without the flags (they would apply to the next process only), and does
-    nothing when ``AMPPI_XLA_FLAGS=0``."""
-    if os.environ.get(OPT_OUT) == "0":
-        return
-    if not jax_started():
-        configure()
-        return
-    if has_cuda_plugin() or cpu_flags() in os.environ.get("XLA_FLAGS", ""):
-        return
-    warnings.warn(
-        "amppi was imported after JAX started its CPU backend, so its XLA flags "
-        f"({cpu_flags()}) do not apply: MJX systems may run far slower on the CPU. "
-        "Import amppi before JAX's first computation, or set XLA_FLAGS yourself "
-        f"(amppi.runtime.xla_flags.cpu_flags()); {OPT_OUT}=0 silences this.",
-        RuntimeWarning,
-        stacklevel=3,
-    )
-
-
-def compilation_cache_dir() -> str:
-    """Where JAX's persistent compilation cache goes: ``$JAX_CACHE_DIR`` if set, else
-    ``$XDG_CACHE_HOME/amppi/jax``, else ``~/.cache/amppi/jax`` (the user's cache, not the
-    current directory)."""
-    if os.environ.get("JAX_CACHE_DIR"):
-        return os.environ["JAX_CACHE_DIR"]
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "amppi", "jax")
+sys.modules[__name__] = xla_flags

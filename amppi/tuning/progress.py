@@ -2,7 +2,7 @@
 
 One :class:`Progress` serves :func:`amppi.tune`, :func:`amppi.tune_host` and
 ``python -m experiments.sweep``. The run calls it with each finished iteration's index
-and g (:func:`amppi.loop.make_chunked_run`'s ``on_iteration``); it keeps the run time at
+and g (:func:`amppi.outer_loop.make_chunked_run`'s ``on_iteration``); it keeps the run time at
 which every iteration finished (the sweep's ``elapsed_s`` column) and the best g seen.
 
 The phases are shown apart: :meth:`Progress.compiling` writes one status line while XLA

@@ -1,156 +1,38 @@
 """What :func:`amppi.tune` returns: the best points, the history and the tuned controller.
 
 A :class:`TuneResult` is kept on disk in a sweep's own files (:meth:`TuneResult.save`,
-:meth:`TuneResult.load`): ``results.csv`` in :data:`amppi.records.rows.COLUMNS` and
-``manifest.json`` (:func:`amppi.records.manifest.run_manifest`) with the settings, the
-library versions and the code revision, so ``python -m experiments.report`` and
-``python -m experiments.stats`` read a saved folder as they read a sweep's.
-:meth:`TuneResult.plot` imports matplotlib (:mod:`amppi.analysis.plots`) on use.
+:meth:`TuneResult.load`, :mod:`amppi.tuning.storage`), so ``python -m experiments.report``
+and ``python -m experiments.stats`` read a saved folder as they read a sweep's. The best
+point and the tuned controller are :mod:`amppi.tuning.tuned`'s. :meth:`TuneResult.plot`
+imports matplotlib (:mod:`amppi.analysis.plots`) on use.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
-import types
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
-from amppi.control import (
-    Controller,
-    MPPIInfo,
-    MPPIParams,
-    MPPIState,
-    RealtimeCarry,
-    RealtimeController,
-    realtime,
-)
-from amppi.distributions import GammaParams
+from amppi.checks import check_choice
 from amppi.envs.base import Task
-from amppi.loop import (
-    EvalConfig,
-    RunResult,
-    make_controller,
-)
-from amppi.records import provenance
-from amppi.records.atomic import write_atomic
-from amppi.records.manifest import run_manifest, write_manifest
-from amppi.records.rows import read_results, to_csv
+from amppi.outer_loop import EvalConfig, RunResult, make_controller, row_iterations
+from amppi.tuning import storage
+from amppi.tuning.tuned import TunedController, TunedPoint, best_point
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = ["TuneResult", "TunedController", "TunedPoint", "best_point", "row_iterations"]
 
-#: The files :meth:`TuneResult.save` writes into its folder.
-RESULTS_FILE, MANIFEST_FILE = "results.csv", "manifest.json"
+#: The files :meth:`TuneResult.save` writes into its folder (:mod:`amppi.tuning.storage`).
+RESULTS_FILE, MANIFEST_FILE = storage.RESULTS_FILE, storage.MANIFEST_FILE
 #: ``manifest.json``'s ``config.source`` for a saved :class:`TuneResult`.
-SOURCE = "amppi.tune"
-
-
-def row_iterations(rows: int, design: int = 0, batch: int = 1) -> np.ndarray:
-    """``(rows,)`` the iteration of each history row: the ``design`` rows one per
-    iteration, then ``batch`` rows per iteration (:func:`amppi.loop.make_chunked_run`)."""
-    r = np.arange(rows)
-    if batch == 1:
-        return r
-    return np.where(r < design, r, design + (r - design) // batch)
-
-
-class TunedController(NamedTuple):
-    """MPPI for a task with the tuned phi and psi, ready to drive the system.
-
-    Attributes:
-        controller: :func:`amppi.loop.make_controller`'s MPPI for the task
-            (``init(key)``, ``step(key, cstate, state, params, psi)``).
-        params: phi, the tuned ``MPPIParams``: ``()`` temperature and noise std.
-        psi: the tuned ``GammaParams``: ``(P,)`` mean and std of theta's Gamma.
-
-    Example (``result`` from :func:`~amppi.tuning.tune`'s example)::
-
-        tuned = result.controller()
-        step = jax.jit(tuned.step)  # (key, cstate, observed state)
-        cstate = tuned.init(jax.random.key(0))
-        state = jnp.array([jnp.pi, 0.0])  # the pendulum's (th, thdot), from any simulator
-        action, cstate, info = step(jax.random.key(1), cstate, state)  # action: (A,) = (1,)
-    """
-
-    controller: Controller
-    params: MPPIParams
-    psi: GammaParams
-
-    def init(self, key: Array) -> MPPIState:
-        """The controller's first state: a ``(T, A)`` plan of zero actions (clipped)."""
-        return self.controller.init(key)
-
-    def step(
-        self, key: Array, cstate: MPPIState, state: Any
-    ) -> tuple[Float[Array, " A"], MPPIState, MPPIInfo]:
-        """One control step from the observed ``state``: ``(action (A,), cstate, info)``."""
-        return self.controller.step(key, cstate, state, self.params, self.psi)
-
-    def realtime(
-        self, key: Array, example_observation: Any, *, predraw: bool = True
-    ) -> tuple[RealtimeController, RealtimeCarry]:
-        """The tuned step compiled for host-synced use, and its first carry.
-
-        :func:`amppi.control.realtime` for this controller at the tuned phi and psi:
-        NumPy observation in, NumPy ``(A,)`` action out, one transfer each way;
-        each step's random numbers are drawn before its observation arrives unless
-        ``predraw=False``.
-
-        Args:
-            key: the PRNG key of the episode (its plan and every step's draws).
-            example_observation: a state of the shapes and dtypes the loop will pass.
-            predraw: see :func:`amppi.control.realtime`.
-
-        Returns:
-            ``(rt, carry)``: drive the system with ``action, carry = rt.step(carry,
-            observation)``; ``rt.retune(carry, params, psi)`` swaps phi and psi.
-        """
-        rt = realtime(self.controller, example_observation, self.params, self.psi, predraw=predraw)
-        return rt, rt.init(key, self.params, self.psi)
-
-
-@dataclass(frozen=True)
-class TunedPoint:
-    """The best candidate one method found, over all its seeds and iterations.
-
-    Attributes:
-        method: the method's name.
-        g: its objective value, the mean over ``n_e`` episodes of the cumulative
-            reward (NaN when every evaluation failed).
-        g_std: the std of those episode returns.
-        seed, iteration: where it was found.
-        evaluation: its row in the history, ``history.x[m, s, evaluation]`` (the
-            iteration itself with one candidate per iteration).
-        x: ``(d,)`` the point in the unit cube.
-        phi: ``{"temperature", "noise_std"}`` as floats.
-        psi: ``{"<theta>_mean", "<theta>_std", ...}`` per uncertain parameter, as floats.
-
-    Example (``result`` from :func:`~amppi.tuning.tune`'s example)::
-
-        best = result.best["bore-mlp"]
-        best.g, best.phi["temperature"], best.psi["length_mean"]  # floats
-        result.history.x[result.methods.index("bore-mlp"), best.seed, best.evaluation]  # best.x
-    """
-
-    method: str
-    g: float
-    g_std: float
-    seed: int
-    iteration: int
-    x: np.ndarray
-    phi: Mapping[str, float]
-    psi: Mapping[str, float]
-    evaluation: int = 0
+SOURCE = storage.SOURCE
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,7 +44,7 @@ class TuneResult:
         methods: the ``methods`` names, in the order of the history's first axis.
         seeds: the ``seeds`` seeds, in the order of its second axis.
         config: the evaluation sizes used (K, T, n_e, n_s; none left ``None``).
-        history: a :class:`~amppi.loop.RunResult` of NumPy arrays, ``(methods, seeds,
+        history: a :class:`~amppi.outer_loop.RunResult` of NumPy arrays, ``(methods, seeds,
             evaluations, ...)``, one row per evaluation (one per iteration at ``batch``
             1; :attr:`iteration` gives each row's): ``x`` ``(..., d)`` the unit-cube
             candidates, ``g`` and ``g_std`` the objective and the std of its episode
@@ -211,8 +93,7 @@ class TuneResult:
                 ``"evaluation"``: ``(methods, seeds, evaluations)``, after each
                 evaluation. The same with one candidate per iteration.
         """
-        if against not in ("iteration", "evaluation"):
-            raise ValueError(f"against must be 'iteration' or 'evaluation', got {against!r}")
+        check_choice("against", against, ("iteration", "evaluation"))
         finite = np.where(np.isfinite(self.history.g), self.history.g, -np.inf)
         best = np.maximum.accumulate(finite, axis=-1)
         if against == "evaluation" or self.batch == 1:
@@ -349,27 +230,7 @@ class TuneResult:
         Returns:
             The folder.
         """
-        folder = Path(folder)
-        rows = self.rows()
-        iterations = int(self.iteration[-1]) + 1 if self.iteration.size else 0
-        config = {
-            "source": SOURCE,
-            "systems": [self.task.name],
-            "methods": list(self.methods),
-            "seeds": [int(s) for s in self.seeds],
-            "iterations": iterations,
-            "num_initial": self.design_size,
-            "design_size": self.design_size,
-            "batch": self.batch,
-            **provenance.jsonable(self.config),
-        }
-        timings = {"compile_s": self.compile_s, "run_s": self.run_s}
-        manifest = run_manifest(config, timings)
-        task = {f.name: getattr(self.task, f.name) for f in dataclasses.fields(self.task)}
-        manifest["task"] = provenance.jsonable({k: v for k, v in task.items() if k != "env"})
-        write_atomic(folder / RESULTS_FILE, to_csv(rows))
-        write_manifest(folder / MANIFEST_FILE, manifest)
-        return folder
+        return storage.save(self, folder)
 
     @classmethod
     def load(cls, folder: str | Path, task: Task | None = None) -> TuneResult:
@@ -387,79 +248,7 @@ class TuneResult:
                 ranges do not decode the saved points to the saved phi and psi.
             amppi.records.rows.ResultsError: ``results.csv`` is corrupt.
         """
-        from amppi import envs
-
-        folder = Path(folder)
-        try:
-            manifest = json.loads((folder / MANIFEST_FILE).read_text())
-        except (OSError, ValueError) as error:
-            raise ValueError(f"{folder}: no saved tuning run ({MANIFEST_FILE}: {error})") from None
-        config = manifest.get("config", {})
-        if config.get("source") != SOURCE or "task" not in manifest:
-            raise ValueError(
-                f"{folder}: {MANIFEST_FILE} is not a saved TuneResult's (a sweep's folder? "
-                "python -m experiments.report and experiments.stats read those)"
-            )
-        name = config["systems"][0]
-        if task is None:
-            if name not in envs.NAMES:
-                raise ValueError(
-                    f"{folder}: system {name!r} is not one of ours ({', '.join(envs.NAMES)}); "
-                    "pass its Task: TuneResult.load(folder, task=...)"
-                )
-            from amppi.tuning.user_task import as_task
-
-            fields = {k: v for k, v in manifest["task"].items() if k != "name"}
-            task = as_task(name, **fields)
-        rows = read_results(folder / RESULTS_FILE)
-        methods, seeds = tuple(config["methods"]), tuple(config["seeds"])
-        shape = (len(methods), len(seeds))
-        if not rows or len(rows) % (shape[0] * shape[1]):
-            raise ValueError(
-                f"{folder}: {len(rows)} rows do not fill {shape[0]} methods x {shape[1]} seeds"
-            )
-        evaluations = len(rows) // (shape[0] * shape[1])
-        column = lambda key, dtype: np.asarray([r[key] for r in rows], dtype).reshape(
-            *shape, evaluations, *np.shape(rows[0][key])
-        )
-        history = RunResult(
-            x=column("x", np.float32),
-            g=column("g", np.float32),
-            g_std=column("g_std", np.float32),
-            nonfinite_rollouts=column("nonfinite_rollouts", np.int32),
-            kept_plan_steps=column("kept_plan_steps", np.int32),
-        )
-        if [r["method"] for r in rows[:: shape[1] * evaluations]] != list(methods):
-            raise ValueError(f"{folder}: {RESULTS_FILE}'s rows are not in the manifest's order")
-        named = task.named_values(jnp.asarray(history.x))
-        for part in ("phi", "psi"):
-            for key, values in named[part].items():
-                saved = np.asarray([r[part].get(key, np.nan) for r in rows]).reshape(values.shape)
-                if not np.allclose(np.asarray(values), saved, rtol=1e-4, equal_nan=True):
-                    raise ValueError(
-                        f"{folder}: the task's ranges do not decode the saved x to the saved "
-                        f"{part} {key!r}: pass the Task that was tuned"
-                    )
-        sizes = EvalConfig(**{f.name: config[f.name] for f in dataclasses.fields(EvalConfig)})
-        batch, design = int(config["batch"]), int(config["design_size"])
-        iteration = row_iterations(evaluations, design, batch)
-        best = {
-            method: best_point(task, method, history, seeds, m, iteration)
-            for m, method in enumerate(methods)
-        }
-        timings = manifest.get("timings", {})
-        return cls(
-            task=task,
-            methods=methods,
-            seeds=seeds,
-            config=sizes,
-            history=history,
-            best=types.MappingProxyType(best),
-            compile_s=float(timings.get("compile_s", 0.0)),
-            run_s=float(timings.get("run_s", 0.0)),
-            batch=batch,
-            design_size=design,
-        )
+        return storage.load(cls, folder, task)
 
     def summary(self) -> str:
         """One line per method: its best g (and episode std), phi and psi by name."""
@@ -479,37 +268,3 @@ class TuneResult:
                 f"{point.seed}, iteration {point.iteration}) at {named}"
             )
         return "\n".join(lines)
-
-
-def best_point(
-    task: Task,
-    name: str,
-    history: RunResult,
-    seeds: tuple[int, ...],
-    m: int,
-    iteration: np.ndarray | None = None,
-) -> TunedPoint:
-    """The best finite g of method ``m`` over its seeds and evaluations, decoded by name;
-    ``iteration``: ``(evaluations,)`` each row's iteration (``None``: row ``t`` is
-    iteration ``t``)."""
-    g = history.g[m]
-    finite = np.isfinite(g)
-    if not finite.any():
-        nan = float("nan")
-        x = np.full(history.x.shape[-1], nan)
-        return TunedPoint(name, nan, nan, seeds[0], 0, x, {}, {})
-    s, t = np.unravel_index(np.argmax(np.where(finite, g, -np.inf)), g.shape)
-    x = np.asarray(history.x[m, s, t])
-    named = task.named_values(jnp.asarray(x))
-    phi, psi = ({k: float(v) for k, v in named[c].items()} for c in ("phi", "psi"))
-    return TunedPoint(
-        method=name,
-        g=float(g[s, t]),
-        g_std=float(history.g_std[m, s, t]),
-        seed=seeds[int(s)],
-        iteration=int(t if iteration is None else iteration[t]),
-        x=x,
-        phi=types.MappingProxyType(phi),
-        psi=types.MappingProxyType(psi),
-        evaluation=int(t),
-    )

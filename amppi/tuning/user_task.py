@@ -45,7 +45,6 @@ _ENV_DEFAULTS = {
     "num_episodes": 4,
     "episode_length": 100,
 }
-_DEFAULT_NUM_INITIAL = 5  # the sweep's --num-initial
 
 
 def _floats(field: str, value: object) -> tuple[float, ...]:

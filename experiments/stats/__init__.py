@@ -1,8 +1,8 @@
-"""Moved to :mod:`amppi.analysis.stats`; this name stays for scripts that import it, and
-``python -m experiments.stats`` (:mod:`experiments.stats.command`) is the command line."""
+"""Moved to :mod:`amppi.analysis.stats`; this name stays for scripts that import it.
+``python -m experiments.stats`` is :mod:`amppi.study.stats_command`."""
 
 from amppi.analysis.stats import *  # noqa: F403
 from amppi.analysis.stats import __all__ as _names
-from experiments.stats.command import main
+from amppi.study.stats_command import main
 
 __all__ = [*_names, "main"]

@@ -1,6 +1,7 @@
-"""``python -m experiments.stats``: see :mod:`experiments.stats.command`."""
+"""``python -m experiments.stats`` from a checkout: :mod:`amppi.study.stats_command`
+(installed: ``amppi-stats``)."""
 
-from experiments.stats.command import main
+from amppi.study.stats_command import main
 
 if __name__ == "__main__":
     main()

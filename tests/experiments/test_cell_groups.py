@@ -3,9 +3,9 @@
 import pytest
 
 from amppi.records import rows as result_rows
-from experiments import cell_groups
-from experiments.cell_groups import Group, plan_groups
-from experiments.sweep import SweepConfig
+from amppi.study import cell_groups
+from amppi.study.cell_groups import Group, plan_groups
+from amppi.study.sweep import SweepConfig
 from tests.experiments.test_sweep import TINY
 
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from amppi.records import rows as result_rows
-from experiments import checkpoint
-from experiments.sweep import SweepConfig, TimeBudgetReached, run_sweep, settings
+from amppi.study import checkpoint
+from amppi.study.sweep import SweepConfig, TimeBudgetReached, run_sweep, settings
 from tests.experiments.test_sweep import TINY, without_time
 
 STOPPING = dict(TINY, chunk_iterations=1, time_budget=1e-9)
@@ -108,7 +108,7 @@ def test_save_and_load_round_trip_typed_keys_exactly(tmp_path):
 
 
 def results_like(seeds, methods, iterations):
-    from amppi.loop import RunResult
+    from amppi.outer_loop import RunResult
 
     shape = (seeds, methods, iterations)
     return RunResult(

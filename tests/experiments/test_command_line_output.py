@@ -7,7 +7,7 @@ import pytest
 
 from amppi.analysis import plots, stats
 from amppi.records import atomic
-from experiments import report, sweep_arguments
+from amppi.study import arguments, report
 from tests.experiments.test_plots import make_rows
 
 
@@ -64,17 +64,17 @@ def _help_entries(parse, capsys) -> tuple[str, dict[str, str]]:
 
 
 def test_the_sweep_s_help_shows_every_default(capsys):
-    _, entries = _help_entries(sweep_arguments.parse_args, capsys)
+    _, entries = _help_entries(arguments.parse_args, capsys)
     assert "(default: 10)" in entries["--num-episodes"]
-    defaults = sweep_arguments._defaults()
-    for flag, keywords in sweep_arguments.FLAGS:
+    defaults = arguments._defaults()
+    for flag, keywords in arguments.FLAGS:
         dest = keywords.get("dest", flag[2:].replace("-", "_"))
         if defaults[dest] not in (None, ()) and keywords.get("action") is None:
             assert "default" in entries[flag], flag
 
 
 def test_render_s_help_names_the_module_and_explains_every_option(capsys):
-    from experiments import render
+    from amppi.study import render
 
     text, entries = _help_entries(render.parse_args, capsys)
     assert text.startswith("usage: python -m experiments.render ")

@@ -16,9 +16,9 @@ ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
 
 from amppi.records import rows as result_rows  # noqa: E402
-from experiments import executors  # noqa: E402
-from experiments.cell_groups import plan_groups  # noqa: E402
-from experiments.sweep import SweepConfig, run_group, run_sweep  # noqa: E402
+from amppi.study import executors  # noqa: E402
+from amppi.study.cell_groups import plan_groups  # noqa: E402
+from amppi.study.sweep import SweepConfig, run_group, run_sweep  # noqa: E402
 from tests.experiments.test_sweep import TINY, without_time  # noqa: E402
 
 

@@ -1,4 +1,4 @@
-"""The final choice re-evaluated on fresh episodes (experiments/final_choice.py)."""
+"""The final choice re-evaluated on fresh episodes (amppi/study/final_choice.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import final_choice
+from amppi.study import final_choice
 
 
 def _row(method, seed, iteration, g, x):
@@ -85,7 +85,7 @@ TINY_SWEEP = (
 
 @pytest.fixture(scope="module")
 def tiny_sweep(tmp_path_factory):
-    from experiments import sweep
+    from amppi.study import sweep
 
     out = tmp_path_factory.mktemp("sweep")
     sweep.main([*TINY_SWEEP.split(), "--out", str(out)])
@@ -99,7 +99,7 @@ def test_the_model_ranked_choice_is_what_the_runs_own_final_state_recommends(tin
     import jax
 
     from amppi.records import rows as result_rows
-    from experiments.sweep import run_plan
+    from amppi.study.sweep import run_plan
 
     rows = result_rows.read_results(tiny_sweep / "results.csv")
     config = json.loads((tiny_sweep / "manifest.json").read_text())["config"]

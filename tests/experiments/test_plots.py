@@ -7,7 +7,7 @@ import pytest
 
 from amppi.analysis import plots, stats
 from amppi.records import rows as result_rows
-from experiments import report
+from amppi.study import report
 
 ITERATIONS = 4
 
@@ -127,7 +127,7 @@ def test_report_refuses_overlapping_sweeps(tmp_path):
 
 
 def test_without_lets_a_rerun_of_some_methods_replace_their_rows(tmp_path):
-    from experiments.stats import command
+    from amppi.study import stats_command as command
 
     write_sweep(tmp_path / "a", make_rows())
     rerun = [r for r in make_rows(shift=-50.0) if r["method"] == "random"]

@@ -1,4 +1,4 @@
-"""experiments/render.py: the best candidate of a run, replayed and drawn."""
+"""amppi/study/render.py: the best candidate of a run, replayed and drawn."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from amppi import envs
-from amppi.loop import Trajectory
-from experiments import render
+from amppi.outer_loop import Trajectory
+from amppi.study import render
 
 HEADER = (
     "system,method,seed,iteration,g,g_std,x,phi,psi,nonfinite_rollouts,kept_plan_steps,elapsed_s"

@@ -1,4 +1,4 @@
-"""Figure 3's statistics: curves, bootstrap intervals, rank tests, claims (experiments/stats/)."""
+"""Figure 3's statistics: curves, bootstrap intervals, rank tests, claims (amppi/analysis)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 from amppi.analysis import stats
 from amppi.records import rows as result_rows
-from experiments.stats import command as stats_command
+from amppi.study import stats_command
 
 
 def _rows(cells: dict[tuple[str, str], np.ndarray]) -> list[dict]:

@@ -7,8 +7,8 @@ import pytest
 
 from amppi.optim import registry
 from amppi.records import rows as result_rows
-from experiments import sweep_arguments
-from experiments.sweep import SweepConfig, parse_args, run_sweep
+from amppi.study import arguments
+from amppi.study.sweep import SweepConfig, parse_args, run_sweep
 
 TINY = dict(
     systems=("pendulum",),
@@ -68,8 +68,8 @@ def test_corrupt_cell_is_reported_not_dropped(tmp_path):
     [
         (["--systems", "pendulm"], "unknown system 'pendulm'; valid names: pendulum, half_cheetah"),
         (["--methods", "bore"], "unknown method 'bore'; valid names: random, bore-mlp"),
-        (["--seeds", "0"], "--seeds must be an integer >= 1"),
-        (["--iterations", "-3"], "--iterations must be an integer >= 1"),
+        (["--seeds", "0"], "--seeds must be an int >= 1"),
+        (["--iterations", "-3"], "--iterations must be an int >= 1"),
         (["--out", "runs/../../etc"], "must not contain '..'"),
         (["--set", "bore-mlp"], "expected METHOD.KEY=VALUE"),
         (["--methods", "random,random"], "lists a name twice"),
@@ -80,8 +80,8 @@ def test_corrupt_cell_is_reported_not_dropped(tmp_path):
             "error: bore-mlp (--set bore-mlp.epochs='abc'): epochs must be an int >= 1",
         ),
         (["--methods", "cmaes", "--set", "cmaes.sigma=1"], "unknown option 'sigma'"),
-        (["--chunk-iterations", "0"], "--chunk-iterations must be an integer >= 1"),
-        (["--batch", "0"], "--batch must be an integer >= 1, got 0"),
+        (["--chunk-iterations", "0"], "--chunk-iterations must be an int >= 1"),
+        (["--batch", "0"], "--batch must be an int >= 1, got 0"),
         (["--batch", "2.5"], "argument --batch: invalid int value: '2.5'"),
         (["--time-budget", "-1"], "--time-budget must be > 0 seconds"),
         (
@@ -89,7 +89,7 @@ def test_corrupt_cell_is_reported_not_dropped(tmp_path):
             "--num-initial 5 with --iterations 4: the initial design of num_initial=5 points "
             "takes 5 iterations, more than iterations=4",
         ),
-        (["--num-initial", "-1"], "--num-initial must be an integer >= 0"),
+        (["--num-initial", "-1"], "--num-initial must be an int >= 0"),
         (["--set", "random.num_initial=2"], "set its size with --num-initial"),
         (["--initial-design", "best"], "invalid choice: 'best'"),
         (
@@ -113,9 +113,7 @@ def test_cli_errors_name_the_problem(argv, message, capsys):
 
 
 def test_every_config_field_has_one_flag_and_the_flags_default_to_the_config():
-    dests = [
-        keywords.get("dest", flag[2:].replace("-", "_")) for flag, keywords in sweep_arguments.FLAGS
-    ]
+    dests = [keywords.get("dest", flag[2:].replace("-", "_")) for flag, keywords in arguments.FLAGS]
     assert sorted(dests) == sorted(f.name for f in dataclasses.fields(SweepConfig))
     assert parse_args([]) == SweepConfig()
     config = parse_args(
@@ -126,7 +124,7 @@ def test_every_config_field_has_one_flag_and_the_flags_default_to_the_config():
 
 
 def test_a_system_option_builds_its_task_and_enters_the_settings_record():
-    from experiments import resume
+    from amppi.study import resume
 
     ours = parse_args(["--systems", "panda_reach", "--iterations", "6"])
     storm = parse_args(
@@ -147,7 +145,7 @@ def test_a_system_option_builds_its_task_and_enters_the_settings_record():
 
 
 def test_the_closing_summary_names_the_folder_and_each_method_s_best_g():
-    from experiments.sweep import summary
+    from amppi.study.sweep import summary
 
     rows = [
         {"system": "pendulum", "method": m, "seed": s, "g": g}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.watchdog import ComputeCPUTime, StallWatchdog
+from amppi.study.watchdog import ComputeCPUTime, StallWatchdog
 
 
 class Clocks:
@@ -123,7 +123,7 @@ def test_without_proc_the_process_time_stands_in(tmp_path):
 
 BURNER = """
 import threading, time
-from experiments.watchdog import ComputeCPUTime, StallWatchdog
+from amppi.study.watchdog import ComputeCPUTime, StallWatchdog
 
 compute = ComputeCPUTime()
 done = threading.Event()

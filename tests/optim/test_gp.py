@@ -7,7 +7,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from amppi.optim import gp_bo, gp_regression, registry
+from amppi.optim import registry
+from amppi.optim.gp import (
+    acquisition,
+    bo,
+    factories,
+    heteroscedastic,
+    hyperparameters,
+    kernels,
+    regression,
+)
+from amppi.optim.gp import options as gp_options
 from tests.optim.conftest import observations
 
 # Small search settings: the tests check behaviour, not the paper's budgets.
@@ -22,7 +32,7 @@ def _reference(x, y, x_star, lengthscale, signal_var, noise_var):
         diff = (a[:, None, :] - b[None, :, :]) / lengthscale
         return signal_var * np.exp(-0.5 * np.sum(diff**2, axis=-1))
 
-    cov = kernel(x, x) + (noise_var + gp_regression.JITTER) * np.eye(len(x))
+    cov = kernel(x, x) + (noise_var + regression.JITTER) * np.eye(len(x))
     k_star = kernel(x_star, x)
     mean = k_star @ np.linalg.solve(cov, y)
     var = signal_var - np.einsum("ij,ji->i", k_star, np.linalg.solve(cov, k_star.T))
@@ -39,7 +49,7 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
     obs = observations(x, g, CAPACITY)
     lengthscale, signal_var, noise_var = np.array([0.2]), 1.3, 0.01
 
-    y, mask = gp_regression.standardise(obs)
+    y, mask = regression.standardise(obs)
     valid = np.isfinite(g)
     g_valid = g[valid]
     expected_y = (g_valid - g_valid.mean()) / g_valid.std()
@@ -50,7 +60,7 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
 
     @jax.jit
     def evaluate(obs_x, y, mask, x_star):
-        post = gp_regression.posterior(
+        post = regression.posterior(
             obs_x,
             y,
             mask,
@@ -59,8 +69,8 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
             jnp.full(y.shape, noise_var, jnp.float32),
         )
         return (
-            *gp_regression.predict(post, x_star),
-            gp_regression.log_marginal_likelihood(post, y),
+            *regression.predict(post, x_star),
+            regression.log_marginal_likelihood(post, y),
         )
 
     mean, var, lml = evaluate(obs.x, y, mask, jnp.asarray(x_star, jnp.float32))
@@ -73,23 +83,21 @@ def test_posterior_and_likelihood_match_numpy_and_ignore_invalid_rows():
 
 
 def _likelihood(hyper, x, y, mask):
-    lengthscale, signal_var, noise_var = gp_regression.unpack_homoscedastic(hyper)
-    post = gp_regression.posterior(
-        x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var)
-    )
-    return gp_regression.log_marginal_likelihood(post, y)
+    lengthscale, signal_var, noise_var = hyperparameters.unpack_homoscedastic(hyper)
+    post = regression.posterior(x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var))
+    return regression.log_marginal_likelihood(post, y)
 
 
 def test_marginal_likelihood_fit_improves_on_the_start():
     rng = np.random.default_rng(1)
     x = rng.uniform(size=(CAPACITY, 2))
     g = np.sin(8 * x[:, 0]) * x[:, 1] + 0.05 * rng.normal(size=CAPACITY)
-    y, mask = gp_regression.standardise(observations(x, g, CAPACITY))
+    y, mask = regression.standardise(observations(x, g, CAPACITY))
     start = jnp.zeros(4)
 
     @jax.jit
     def fit_and_score(key, x, y, mask):
-        hyper = gp_regression.fit_homoscedastic(key, x, y, mask, start, 3, 40)
+        hyper = regression.fit_homoscedastic(key, x, y, mask, start, 3, 40)
         return hyper, _likelihood(start, x, y, mask), _likelihood(hyper, x, y, mask)
 
     hyper, before, after = fit_and_score(jax.random.key(0), jnp.asarray(x, jnp.float32), y, mask)
@@ -103,14 +111,14 @@ def test_heteroscedastic_noise_grows_where_the_data_are_noisier():
     x = rng.uniform(size=(n, 1))
     noise_std = 0.02 + 0.5 * x[:, 0]
     g = np.sin(6 * x[:, 0]) + noise_std * rng.normal(size=n)
-    y, mask = gp_regression.standardise(observations(x, g, n))
+    y, mask = regression.standardise(observations(x, g, n))
 
     @jax.jit
     def fitted_noise(key, x, y, mask):
         # Started at the centre of the bounds (the optimiser starts at the homoscedastic fit).
-        fit = gp_regression.fit_heteroscedastic(key, x, y, mask, jnp.zeros(3), 200, 0.1)
+        fit = heteroscedastic.fit_heteroscedastic(key, x, y, mask, jnp.zeros(3), 200, 0.1)
         return jnp.sqrt(
-            gp_regression.heteroscedastic_noise_var(fit.noise_coef, jnp.array([[0.1], [0.9]]))
+            heteroscedastic.heteroscedastic_noise_var(fit.noise_coef, jnp.array([[0.1], [0.9]]))
         )
 
     low, high = np.asarray(fitted_noise(jax.random.key(0), jnp.asarray(x, jnp.float32), y, mask))
@@ -120,7 +128,7 @@ def test_heteroscedastic_noise_grows_where_the_data_are_noisier():
 
 def test_informative_prior_peaks_at_unit_lengthscale_and_flat_prior_is_zero():
     def prior(lengthscale, kind):
-        value = gp_regression.log_prior(jnp.array([lengthscale]), 1.0, 0.01, kind)
+        value = hyperparameters.log_prior(jnp.array([lengthscale]), 1.0, 0.01, kind)
         return float(value)
 
     assert prior(0.05, "flat") == prior(1.0, "flat") == 0.0
@@ -129,7 +137,7 @@ def test_informative_prior_peaks_at_unit_lengthscale_and_flat_prior_is_zero():
 
 def test_matern52_kernel_matches_its_closed_form_and_is_one_on_the_diagonal():
     x = jnp.array([[0.0, 0.0], [0.3, 0.4]])
-    k = gp_regression.matern52_kernel(x, x, jnp.array([1.0, 2.0]), jnp.float32(2.0))
+    k = kernels.matern52_kernel(x, x, jnp.array([1.0, 2.0]), jnp.float32(2.0))
     r = np.sqrt(0.3**2 + 0.2**2)
     expected = 2.0 * (1 + np.sqrt(5) * r + 5 / 3 * r**2) * np.exp(-np.sqrt(5) * r)
     np.testing.assert_allclose(np.diag(k), 2.0, rtol=1e-5)
@@ -139,28 +147,30 @@ def test_matern52_kernel_matches_its_closed_form_and_is_one_on_the_diagonal():
 def test_kumaraswamy_warp_is_monotone_and_maps_the_unit_interval_onto_itself():
     x = jnp.linspace(0.0, 1.0, 201)[:, None]
     for a, b in ((0.25, 4.0), (1.0, 1.0), (4.0, 0.25), (2.0, 3.0)):
-        warped = np.asarray(gp_regression.kumaraswamy_warp(x, jnp.array([a]), jnp.array([b])))[:, 0]
+        warped = np.asarray(hyperparameters.kumaraswamy_warp(x, jnp.array([a]), jnp.array([b])))[
+            :, 0
+        ]
         np.testing.assert_allclose(warped[[0, -1]], [0.0, 1.0], atol=1e-6)
         assert np.all(np.diff(warped) >= 0) and np.all((warped >= 0) & (warped <= 1))
     np.testing.assert_allclose(
-        gp_regression.kumaraswamy_warp(x, jnp.ones(1), jnp.ones(1)), x, atol=1e-5
+        hyperparameters.kumaraswamy_warp(x, jnp.ones(1), jnp.ones(1)), x, atol=1e-5
     )  # a = b = 1, the start of a fit (zero unconstrained parameters), is no warp
-    a, b, _, _ = gp_regression.unpack_extra(jnp.zeros(4))
+    a, b, _, _ = hyperparameters.unpack_extra(jnp.zeros(4))
     np.testing.assert_allclose([a[0], b[0]], [1.0, 1.0], rtol=1e-6)
 
 
 def test_quadratic_prior_mean_is_highest_at_the_centre():
     extra = jnp.zeros(2 * 2 + 2)
     points = jnp.array([[0.5, 0.5], [0.2, 0.6], [0.0, 0.0], [1.0, 1.0]])
-    mean = np.asarray(gp_regression.prior_mean_at(points, extra, "quadratic"))
+    mean = np.asarray(hyperparameters.prior_mean_at(points, extra, "quadratic"))
     assert mean[0] > mean[1] > mean[2] and mean[2] == pytest.approx(mean[3])
-    np.testing.assert_array_equal(gp_regression.prior_mean_at(points, extra, "zero"), np.zeros(4))
+    np.testing.assert_array_equal(hyperparameters.prior_mean_at(points, extra, "zero"), np.zeros(4))
 
 
 def test_model_keys_keep_the_old_split_and_a_distinct_roulette_key():
     # The default options reproduce the points of the original gp.py only with its split.
     key = jax.random.key(7)
-    keys = [jax.random.key_data(k) for k in gp_bo.model_keys(key)]
+    keys = [jax.random.key_data(k) for k in bo.model_keys(key)]
     for old, new in zip(jax.random.split(key, 3), keys[:3], strict=True):
         np.testing.assert_array_equal(jax.random.key_data(old), new)
     assert len({tuple(np.asarray(k).tolist()) for k in keys}) == 4
@@ -179,7 +189,7 @@ def test_log_expected_improvement_matches_its_closed_form_far_below_the_best():
     )
     sd, best = 2.0, 0.5  # EI scales with sd: log EI = log sd + log h((mean - best) / sd)
     value_and_slope = jax.jit(
-        jax.vmap(jax.value_and_grad(gp_bo.log_expected_improvement), (0, None, None))
+        jax.vmap(jax.value_and_grad(acquisition.log_expected_improvement), (0, None, None))
     )
     got, slope = value_and_slope(
         jnp.asarray(best + sd * z, jnp.float32), jnp.float32(sd**2), jnp.float32(best)
@@ -190,7 +200,7 @@ def test_log_expected_improvement_matches_its_closed_form_far_below_the_best():
 
 @pytest.fixture(scope="module")
 def homo_ask():
-    opt = gp_bo.make_gp_homo(
+    opt = factories.make_gp_homo(
         1, CAPACITY, num_initial=3, kernel="se", hyperparameters="online", refit="once", **SMALL
     )
     return jax.jit(opt.ask)
@@ -200,18 +210,18 @@ def test_ask_maximises_ucb(homo_ask):
     x = np.array([[0.05], [0.2], [0.35], [0.5], [0.65], [0.8], [0.95]])
     g = -((x[:, 0] - 0.3) ** 2)
     obs = observations(x, g, CAPACITY)
-    state = gp_bo.GPState(obs=obs, hyper=jnp.zeros(3))
+    state = bo.GPState(obs=obs, hyper=jnp.zeros(3))
     point, state = homo_ask(jax.random.key(0), state)
     assert point.shape == (1,) and 0.0 <= float(point[0]) <= 1.0
 
     @jax.jit
     def ucb(hyper, points):
-        y, mask = gp_regression.standardise(obs)
-        lengthscale, signal_var, noise_var = gp_regression.unpack_homoscedastic(hyper)
-        post = gp_regression.posterior(
+        y, mask = regression.standardise(obs)
+        lengthscale, signal_var, noise_var = hyperparameters.unpack_homoscedastic(hyper)
+        post = regression.posterior(
             obs.x, y, mask, lengthscale, signal_var, jnp.full(y.shape, noise_var)
         )
-        mean, var = gp_regression.predict(post, points)
+        mean, var = regression.predict(post, points)
         return mean + 3.0 * jnp.sqrt(var)
 
     grid = jnp.linspace(0.0, 1.0, 1001)[:, None]
@@ -223,7 +233,7 @@ def test_ask_maximises_ucb(homo_ask):
 def test_refit_once_keeps_the_first_fit(homo_ask):
     x = np.array([[0.05], [0.2], [0.35], [0.5], [0.65]])
     obs = observations(x, np.sin(6 * x[:, 0]), CAPACITY)
-    _, first = homo_ask(jax.random.key(0), gp_bo.GPState(obs=obs, hyper=jnp.zeros(3)))
+    _, first = homo_ask(jax.random.key(0), bo.GPState(obs=obs, hyper=jnp.zeros(3)))
     x = np.r_[x, [[0.8], [0.9], [0.95]]]
     more = first._replace(obs=observations(x, np.cos(9 * x[:, 0]), CAPACITY))
     _, second = homo_ask(jax.random.key(1), more)
@@ -235,14 +245,14 @@ def test_refit_once_keeps_the_first_fit(homo_ask):
 def test_ask_tolerates_failed_points_and_starts_random(homo_ask):
     x = np.array([[0.1], [0.4], [0.6], [0.9], [0.5]])
     g = np.array([1.0, np.nan, 2.0, np.inf, -np.inf])
-    state = gp_bo.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(3))
+    state = bo.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(3))
     point, new_state = homo_ask(jax.random.key(1), state)
     # Two valid points < num_initial = 3: a uniform point, state unchanged.
     assert 0.0 <= float(point[0]) <= 1.0
     np.testing.assert_array_equal(new_state.hyper, state.hyper)
 
     g = np.array([1.0, np.nan, 2.0, np.inf, 0.5])
-    state = gp_bo.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(3))
+    state = bo.GPState(obs=observations(x, g, CAPACITY), hyper=jnp.zeros(3))
     point, new_state = homo_ask(jax.random.key(2), state)
     assert 0.0 <= float(point[0]) <= 1.0
     assert bool(jnp.all(jnp.isfinite(new_state.hyper)))
@@ -251,7 +261,7 @@ def test_ask_tolerates_failed_points_and_starts_random(homo_ask):
 def test_hetero_ask_returns_a_point_of_the_cube():
     # The other kernel, prior and acquisition search, checked here in one compilation.
     other = dict(kernel="matern52", hyper_prior="informative", acq_sampler="sobol")
-    opt = gp_bo.make_gp_hetero(
+    opt = factories.make_gp_hetero(
         2, CAPACITY, num_initial=3, svi_steps=50, acq_starts="roulette", **other, **SMALL
     )
     rng = np.random.default_rng(3)
@@ -267,21 +277,21 @@ def test_hetero_ask_returns_a_point_of_the_cube():
 
 
 def test_hetero_quadratic_prior_mean_is_fitted_and_asks_near_the_peak():
-    opt = gp_bo.make_gp_hetero(
+    opt = factories.make_gp_hetero(
         2, CAPACITY, num_initial=3, svi_steps=20, prior_mean="quadratic", **SMALL
     )
     x = np.random.default_rng(3).uniform(size=(8, 2))
     g = -4.0 * np.sum((x - 0.5) ** 2, axis=1)  # the quadratic mean's own shape
     state = opt.init(jax.random.key(0))._replace(obs=observations(x, g, CAPACITY))
     point, state = jax.jit(opt.ask)(jax.random.key(0), state)
-    _, _, _, curvature = gp_regression.unpack_extra(state.extra)
+    _, _, _, curvature = hyperparameters.unpack_extra(state.extra)
     assert float(curvature) > 1.0  # fitted: it starts at 0.1 (extra = 0)
     assert float(jnp.max(jnp.abs(point - 0.5))) < 0.1
     assert bool(jnp.all(jnp.isfinite(state.hetero.noise_coef)))
 
 
 def test_every_option_is_a_named_keyword():
-    for factory in (gp_bo.make_gp_homo, gp_bo.make_gp_hetero):
+    for factory in (factories.make_gp_homo, factories.make_gp_hetero):
         parameters = inspect.signature(factory).parameters.values()
         assert all(p.kind is not inspect.Parameter.VAR_KEYWORD for p in parameters)
         with pytest.raises(TypeError, match="fit_restart"):
@@ -294,11 +304,11 @@ def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
     def base(dim, budget, *, num_initial=5, **options):
         calls.append(options | {"num_initial": num_initial})
 
-    gp_bo.map_variant(base, "")(2, 10, delta=2.0)
-    assert calls == [gp_bo.MAP_OPTIONS | {"delta": 2.0, "num_initial": 5}]
+    factories.map_variant(base, "")(2, 10, delta=2.0)
+    assert calls == [gp_options.MAP_OPTIONS | {"delta": 2.0, "num_initial": 5}]
     for name in ("gp-homo-map", "gp-hetero-map"):
         parameters = inspect.signature(registry.get(name)).parameters
-        assert {k: parameters[k].default for k in gp_bo.MAP_OPTIONS} == gp_bo.MAP_OPTIONS
+        assert {k: parameters[k].default for k in gp_options.MAP_OPTIONS} == gp_options.MAP_OPTIONS
         assert "fit_restarts" in registry.option_names(name)  # forwarded, and listed
     assert "svi_steps" in registry.option_names("gp-hetero-map")
     for name in ("gp-homo", "gp-hetero"):  # the paper's zero mean
@@ -308,24 +318,58 @@ def test_a_map_variant_is_its_base_with_priors_and_optunas_start_search():
 @pytest.mark.parametrize(
     ("factory", "options", "field"),
     [
-        (gp_bo.make_gp_homo, {"delta": -1.0}, "delta"),
-        (gp_bo.make_gp_homo, {"acquisition": "ei"}, "acquisition"),
-        (gp_bo.make_gp_homo, {"fit_restarts": 0}, "fit_restarts"),
-        (gp_bo.make_gp_homo, {"acq_samples": 4, "acq_restarts": 6}, "acq_restarts"),
-        (gp_bo.make_gp_homo, {"num_initial": 11}, "num_initial"),
-        (gp_bo.make_gp_homo, {"kernel": "rbf"}, "kernel"),
-        (gp_bo.make_gp_homo, {"hyper_prior": "gamma"}, "hyper_prior"),
-        (gp_bo.make_gp_homo, {"refit": "never"}, "refit"),
-        (gp_bo.make_gp_homo, {"acq_sampler": "halton"}, "acq_sampler"),
-        (gp_bo.make_gp_homo, {"input_warp": "beta"}, "input_warp"),
-        (gp_bo.make_gp_homo, {"prior_mean": "linear"}, "prior_mean"),
-        (gp_bo.make_gp_homo, {"acq_margin": 0.5}, "acq_margin"),
-        (gp_bo.make_gp_hetero, {"acq_starts": "best"}, "acq_starts"),
-        (gp_bo.make_gp_hetero, {"prior_mean": "cubic"}, "prior_mean"),
-        (gp_bo.make_gp_hetero, {"svi_steps": 0}, "svi_steps"),
-        (gp_bo.make_gp_hetero, {"svi_learning_rate": 0.0}, "svi_learning_rate"),
+        (factories.make_gp_homo, {"delta": -1.0}, "delta"),
+        (factories.make_gp_homo, {"acquisition": "ei"}, "acquisition"),
+        (factories.make_gp_homo, {"fit_restarts": 0}, "fit_restarts"),
+        (factories.make_gp_homo, {"acq_samples": 4, "acq_restarts": 6}, "acq_restarts"),
+        (factories.make_gp_homo, {"num_initial": 11}, "num_initial"),
+        (factories.make_gp_homo, {"kernel": "rbf"}, "kernel"),
+        (factories.make_gp_homo, {"hyper_prior": "gamma"}, "hyper_prior"),
+        (factories.make_gp_homo, {"refit": "never"}, "refit"),
+        (factories.make_gp_homo, {"acq_sampler": "halton"}, "acq_sampler"),
+        (factories.make_gp_homo, {"input_warp": "beta"}, "input_warp"),
+        (factories.make_gp_homo, {"prior_mean": "linear"}, "prior_mean"),
+        (factories.make_gp_homo, {"acq_margin": 0.5}, "acq_margin"),
+        (factories.make_gp_hetero, {"acq_starts": "best"}, "acq_starts"),
+        (factories.make_gp_hetero, {"prior_mean": "cubic"}, "prior_mean"),
+        (factories.make_gp_hetero, {"svi_steps": 0}, "svi_steps"),
+        (factories.make_gp_hetero, {"svi_learning_rate": 0.0}, "svi_learning_rate"),
     ],
 )
 def test_invalid_options_raise(factory, options, field):
     with pytest.raises(ValueError, match=field):
         factory(2, 10, **options)
+
+
+def test_the_factories_take_their_options_dataclass_fields():
+    import dataclasses
+
+    for factory, cls in (
+        (factories.make_gp_homo, gp_options.GPHomoOptions),
+        (factories.make_gp_hetero, gp_options.GPHeteroOptions),
+    ):
+        parameters = inspect.signature(factory).parameters
+        fields = {f.name: f.default for f in dataclasses.fields(cls)}
+        assert list(parameters)[2:] == list(fields)
+        assert {k: parameters[k].default for k in fields} == fields
+    with pytest.raises(ValueError, match="acq_restarts must be <= acq_samples \\+ 1"):
+        gp_options.GPOptions(acq_samples=4, acq_restarts=6)
+    assert gp_options.GPHomoOptions(acq_margin=0.1).acq_margin == 0.1
+
+
+def test_one_homoscedastic_fit_with_or_without_the_extra_parameters():
+    x = jax.random.uniform(jax.random.key(0), (8, 2))
+    y, mask = regression.standardise(observations(x, -jnp.sum((x - 0.4) ** 2, -1), 8))
+    key, hyper, extra = jax.random.key(1), jnp.zeros(4), jnp.zeros(6)
+    fitted = regression.fit_homoscedastic(
+        key, x, y, mask, hyper, 2, 10, prior_mean="quadratic", extra_init=extra
+    )
+    with pytest.warns(DeprecationWarning):
+        old = regression.fit_homoscedastic_extended(
+            key, x, y, mask, hyper, extra, 2, 10, prior_mean="quadratic"
+        )
+    for a, b in zip(fitted, old, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert regression.fit_homoscedastic(key, x, y, mask, hyper, 2, 10).shape == (4,)
+    with pytest.raises(ValueError, match="pass extra_init"):
+        regression.fit_homoscedastic(key, x, y, mask, hyper, 2, 10, input_warp="kumaraswamy")

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from amppi.optim import gp_bo, gp_regression, pretraining, registry
+from amppi.optim import pretraining, registry
+from amppi.optim.gp import factories, hyperparameters
 
 # Small search settings: the tests check the protocol, not the paper's budgets.
 SMALL = dict(fit_restarts=2, fit_steps=20, acq_samples=32, acq_restarts=2, acq_steps=10)
@@ -54,8 +55,8 @@ def test_paper_methods_pretrain_on_400_points_and_map_variants_do_not():
 
 
 def test_pretrained_fit_is_held_across_tells_and_online_refits():
-    pretrained = gp_bo.make_gp_homo(DIM, BUDGET, num_initial=2, pretrain_points=40, **SMALL)
-    online = gp_bo.make_gp_homo(DIM, BUDGET, num_initial=2, hyperparameters="online", **SMALL)
+    pretrained = factories.make_gp_homo(DIM, BUDGET, num_initial=2, pretrain_points=40, **SMALL)
+    online = factories.make_gp_homo(DIM, BUDGET, num_initial=2, hyperparameters="online", **SMALL)
     key = jax.random.key(0)
     (fitted,), sample = pretraining.pretrain_states(
         key, [pretrained], [3], [pretrained.init(key)], pretrain_evaluate, DIM
@@ -90,22 +91,22 @@ def test_pretrain_fit_recovers_a_known_lengthscale():
     diff = (x[:, None, :] - x[None, :, :]) / true_lengthscale
     cov = np.exp(-0.5 * np.sum(diff**2, axis=-1)) + 1e-2 * np.eye(n)
     g = np.linalg.cholesky(cov) @ rng.normal(size=n)
-    opt = gp_bo.make_gp_homo(DIM, BUDGET, pretrain_points=n, fit_restarts=3, fit_steps=60)
+    opt = factories.make_gp_homo(DIM, BUDGET, pretrain_points=n, fit_restarts=3, fit_steps=60)
     state = jax.jit(opt.pretrain.fit)(
         jax.random.key(0),
         opt.init(jax.random.key(0)),
         jnp.asarray(x, jnp.float32),
         jnp.asarray(g, jnp.float32),
     )
-    lengthscale, _, noise_var = gp_regression.unpack_homoscedastic(state.hyper)
+    lengthscale, _, noise_var = hyperparameters.unpack_homoscedastic(state.hyper)
     np.testing.assert_allclose(np.asarray(lengthscale), true_lengthscale, rtol=0.35)
     assert float(noise_var) < 0.1  # the noise is 1 % of the signal (in standardised units)
 
 
 @pytest.mark.slow  # two GP fits compiled; the loop's wiring is tested in tests/test_loop.py
 def test_pretrain_states_evaluates_once_and_fits_each_method_on_its_rows():
-    homo = gp_bo.make_gp_homo(DIM, BUDGET, pretrain_points=8, **SMALL)
-    hetero = gp_bo.make_gp_hetero(DIM, BUDGET, pretrain_points=5, svi_steps=20, **SMALL)
+    homo = factories.make_gp_homo(DIM, BUDGET, pretrain_points=8, **SMALL)
+    hetero = factories.make_gp_hetero(DIM, BUDGET, pretrain_points=5, svi_steps=20, **SMALL)
     rand = registry.make("random", DIM, BUDGET)
     optimisers, ids = [rand, homo, hetero], [0, 3, 4]
     key = jax.random.key(5)

@@ -15,12 +15,8 @@ import pytest
 from amppi.optim import NAMES, make
 from amppi.optim.base import best_observed, best_ranked
 from amppi.optim.batch import with_batch_rule
-from amppi.optim.gp_regression import (
-    LENGTHSCALE_BOUNDS,
-    NOISE_VAR_BOUNDS,
-    SIGNAL_VAR_BOUNDS,
-    TargetScale,
-)
+from amppi.optim.gp.hyperparameters import LENGTHSCALE_BOUNDS, NOISE_VAR_BOUNDS, SIGNAL_VAR_BOUNDS
+from amppi.optim.gp.regression import TargetScale
 from tests.optim.conftest import FAST_OPTIONS, observations
 
 DIM, CAPACITY, NUM_INITIAL = 2, 24, 5

@@ -7,13 +7,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 
 SCRIPT = """
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 xla_flags.configure()
 import jax, numpy as np
 from amppi.envs import make
-from amppi.loop import EvalConfig, make_evaluate
+from amppi.outer_loop import EvalConfig, make_evaluate
 from amppi.optim import registry
-from amppi.loop import make_run
+from amppi.outer_loop import make_run
 
 task = make("pendulum")
 evaluate = jax.jit(make_evaluate(task, EvalConfig(num_episodes=2, episode_length=20)))

@@ -19,7 +19,7 @@ import pytest
 
 from amppi.records import atomic
 from amppi.records import rows as result_rows
-from experiments import checkpoint, sweep
+from amppi.study import checkpoint, sweep
 
 ARGS = (
     "--systems pendulum --methods random --seeds 4 --iterations 3 --num-initial 1 --num-episodes 2 "
@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[2]
 DRIVER = textwrap.dedent(
     """
     import os, signal, sys
-    from experiments import sweep
+    from amppi.study import sweep
 
     moment, argv = sys.argv[1], sys.argv[2:]
     calls = {"replace": 0}

@@ -12,9 +12,9 @@ from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import make
 from amppi.envs.base import Env
-from amppi.loop import EvalConfig, make_evaluate, make_run
 from amppi.optim import registry
 from amppi.optim.base import valid_mask
+from amppi.outer_loop import EvalConfig, make_evaluate, make_run
 
 
 def diverging_pendulum(threshold: float):

@@ -16,6 +16,7 @@ import zlib
 import numpy as np
 
 from amppi.analysis.stats.curves import AGAINST, Cell
+from amppi.checks import check_choice
 
 __all__ = [
     "DEFAULT_LEVEL",
@@ -112,8 +113,7 @@ def mean_curve_interval(
         curves (NaN seeds left out, as ``np.nanmean``) and its pointwise percentile
         interval.
     """
-    if against not in AGAINST:
-        raise ValueError(f"against must be one of {', '.join(AGAINST)}, got {against!r}")
+    check_choice("against", against, AGAINST)
     curves = cell.curves if against == "iteration" else cell.evaluation_curves
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

@@ -1,17 +1,13 @@
 """Restart a sweep whose compiled run stops making progress.
 
-jaxlib 0.10.2's CPU runtime sometimes never returned from a long scan: in about half of
-the 50-iteration, 7-method pendulum sweeps on the 2-core VM, at a random iteration, with
-the main thread in ``CpuPjRtRawLoadedExecutable::Execute``. The cause found in the GP-BO
-sweeps' hangs (gdb, 2026-12-16; the earlier hangs, with the same main-thread stack, were
-not re-examined): batched LAPACK kernels waiting on XLA's thread pool for chunks that no
-free thread runs. :mod:`amppi.runtime.linalg` keeps amppi's own calls out of it; LAPACK calls
-made by other code (MJX's, a user's) can still hang. A hung XLA call cannot be
-cancelled, but a sweep resumes from its finished work, so the remedy is to start the
-process again:
+jaxlib 0.10's CPU runtime can hang in a long scan: batched LAPACK kernels wait on XLA's
+thread pool for chunks that no free thread runs (``docs/provenance.md``).
+:mod:`amppi.workarounds.linalg` keeps amppi's own calls out of it; LAPACK calls made by
+other code (MJX's, a user's) can still hang. A hung XLA call cannot be cancelled, but a
+sweep resumes from its finished work, so the remedy is to start the process again:
 :class:`StallWatchdog` notices that no iteration has finished for too long while the
 computation sat idle, and :func:`restart_sweep` replaces the process with a fresh
-``python -m experiments.sweep`` on the same arguments.
+``python -m amppi.study.sweep`` on the same arguments.
 
 What "idle" measures: the CPU time of the threads that run the computation, read per
 thread from ``/proc/self/task`` (:class:`ComputeCPUTime`): the thread that calls the
@@ -33,7 +29,9 @@ from pathlib import Path
 
 __all__ = ["MAX_RESTARTS", "RESTARTS_ENV", "ComputeCPUTime", "StallWatchdog", "restart_sweep"]
 
+#: The environment variable counting a sweep's restarts.
 RESTARTS_ENV = "AMPPI_SWEEP_RESTARTS"
+#: How often a stalled sweep restarts itself before it gives up.
 MAX_RESTARTS = 3
 XLA_THREAD_PREFIX = "tf_"  # TSL thread pools name their threads tf_<pool name>
 
@@ -118,9 +116,12 @@ class StallWatchdog:
         self._thread = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
 
     def limit(self) -> float:
+        """Seconds without a finished iteration after which the run counts as stalled."""
+        """Seconds without a finished iteration after which the run counts as stalled."""
         return max(self.timeout_s, 10.0 * self.longest_wait)
 
     def beat(self) -> None:
+        """An iteration finished: the stall clock starts again."""
         now, cpu = self.clock(), self.cpu_clock()
         wait = (now - self.last) - (cpu - self.last_cpu)
         self.longest_wait = max(self.longest_wait, wait)
@@ -144,11 +145,13 @@ class StallWatchdog:
         return True
 
     def start(self) -> StallWatchdog:
+        """Watch from now on, on a background thread; returns the watchdog."""
         self.last, self.last_cpu = self.clock(), self.cpu_clock()
         self._thread.start()
         return self
 
     def stop(self) -> None:
+        """Stop watching."""
         self._stop.set()
 
     def _watch(self) -> None:
@@ -157,11 +160,11 @@ class StallWatchdog:
 
 
 def restart_sweep(argv: Sequence[str], idle_s: float) -> None:
-    """Replace this process by ``python -m experiments.sweep *argv`` (at most 3 times)."""
+    """Replace this process by ``python -m amppi.study.sweep *argv`` (at most 3 times)."""
     restarts = int(os.environ.get(RESTARTS_ENV, "0"))
     print(
         f"\nno iteration finished in {idle_s:.0f} s: the compiled run is stuck "
-        f"(see experiments/watchdog.py; if its iterations are only slow, pass a larger "
+        f"(see amppi/study/watchdog.py; if its iterations are only slow, pass a larger "
         f"--stall-timeout, or 0); ",
         end="",
         file=sys.stderr,
@@ -174,4 +177,4 @@ def restart_sweep(argv: Sequence[str], idle_s: float) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os.environ[RESTARTS_ENV] = str(restarts + 1)
-    os.execv(sys.executable, [sys.executable, "-m", "experiments.sweep", *argv])
+    os.execv(sys.executable, [sys.executable, "-m", "amppi.study.sweep", *argv])

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from amppi.runtime import linalg
+from amppi.workarounds import linalg
 
 
 def _spd(key, batch, n):

@@ -15,6 +15,7 @@ from amppi.analysis.stats.markdown import report
 from amppi.analysis.stats.significance import DEFAULT_ALPHA
 from amppi.records import atomic
 from amppi.records import rows as result_rows
+from amppi.study.programs import program
 
 __all__ = ["main"]
 
@@ -33,9 +34,11 @@ def _initial_design_size(folder: Path) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from experiments.report import add_without_argument, read_sweeps
+    """The command line (``python -m experiments.stats --help``)."""
+    """The command line (``python -m experiments.stats --help``)."""
+    from amppi.study.report import add_without_argument, read_sweeps
 
-    parser = argparse.ArgumentParser(prog="python -m experiments.stats", description=DESCRIPTION)
+    parser = argparse.ArgumentParser(prog=program("stats"), description=DESCRIPTION)
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders with results.csv")
     parser.add_argument("--out", type=Path, required=True, help="the markdown file to write")
     parser.add_argument("--resamples", type=int, default=DEFAULT_RESAMPLES)

@@ -20,9 +20,9 @@ from amppi import envs
 from amppi.optim import registry as optim
 from amppi.records import host, provenance
 from amppi.records import rows as result_rows
-from experiments import checkpoint
-from experiments.cell_groups import Group
-from experiments.sweep_config import SweepConfig
+from amppi.study import checkpoint
+from amppi.study.cell_groups import Group
+from amppi.study.config import SweepConfig
 
 __all__ = [
     "cell_record",
@@ -139,6 +139,8 @@ def check_finished_cells(config: SweepConfig, out_dir: Path) -> None:
 
 
 def checkpoint_path(out_dir: Path, group: Group) -> Path:
+    """Where ``group``'s checkpoint lives in the sweep's folder."""
+    """Where ``group``'s checkpoint lives in the sweep's folder."""
     return out_dir / "checkpoints" / f"{group.name or group.system}.npz"
 
 

@@ -1,7 +1,7 @@
 """A sweep's settings, :class:`SweepConfig`, validated when built.
 
 Every field has a command-line flag of the same name (``num_episodes`` is
-``--num-episodes``, :mod:`experiments.sweep_arguments`). A config that does not validate
+``--num-episodes``, :mod:`amppi.study.arguments`). A config that does not validate
 raises ``ValueError`` naming the flag and the value; validation builds every optimiser
 for every system, so a bad option fails before any compute.
 """
@@ -12,16 +12,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from amppi import envs
+from amppi.checks import check_choice, check_int
+from amppi.defaults import NUM_INITIAL
 from amppi.envs.base import Task
-from amppi.loop import INITIAL_DESIGNS, EvalConfig, design_size, evaluations
 from amppi.optim import registry as optim
-from amppi.tuning.builder import check_design
-from experiments import cell_groups, executors
+from amppi.outer_loop import INITIAL_DESIGNS, EvalConfig, design_size, evaluations
+from amppi.outer_loop.builder import check_design
+from amppi.study import cell_groups, executors
 
 __all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "SweepConfig"]
 
+#: ``--methods`` when not given.
 DEFAULT_METHODS = ("random", "bore-mlp")
-EXIT_TIME_BUDGET = 3  # the exit status of a sweep stopped by --time-budget (rerun to resume)
+#: The exit status of a sweep stopped by ``--time-budget`` (rerun to resume).
+EXIT_TIME_BUDGET = 3
 
 
 def _flag(name: str) -> str:
@@ -48,10 +52,8 @@ def _check_sizes(config: SweepConfig) -> None:
     optional = ("num_samples", "horizon", "episode_length")
     for name in (*required, *optional):
         value = getattr(config, name)
-        if name in optional and value is None:
-            continue
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{_flag(name)} must be an integer >= 1, got {value!r}")
+        if value is not None or name not in optional:  # an optional flag may be left out
+            check_int(_flag(name), value, 1)
 
 
 def _check_run(config: SweepConfig) -> None:
@@ -107,15 +109,8 @@ def _check_design(config: SweepConfig) -> None:
                 f"--set {method}.num_initial: the initial design is shared by every "
                 "method; set its size with --num-initial (0: each method its own)"
             )
-    if config.initial_design not in INITIAL_DESIGNS:
-        raise ValueError(
-            f"--initial-design must be one of {', '.join(INITIAL_DESIGNS)}, "
-            f"got {config.initial_design!r}"
-        )
-    if isinstance(config.num_initial, bool) or not isinstance(config.num_initial, int):
-        raise ValueError(f"--num-initial must be an integer >= 0, got {config.num_initial!r}")
-    if config.num_initial < 0:
-        raise ValueError(f"--num-initial must be an integer >= 0, got {config.num_initial!r}")
+    check_choice("--initial-design", config.initial_design, INITIAL_DESIGNS)
+    check_int("--num-initial", config.num_initial, 0)
     try:  # the rule amppi.tune follows too
         check_design(config.num_initial, config.initial_design, config.iterations)
     except ValueError as error:
@@ -145,7 +140,7 @@ class SweepConfig:
     stall_timeout: float = 900.0
     chunk_iterations: int = 5
     time_budget: float | None = None
-    num_initial: int = 5
+    num_initial: int = NUM_INITIAL
     initial_design: str = "uniform"
     batch: int = 1
 
@@ -155,12 +150,12 @@ class SweepConfig:
         self._check_optimisers()
 
     def design_size(self) -> int:
-        """The iterations of the shared initial design (see :func:`amppi.loop.design_size`)."""
+        """The iterations of the shared initial design (:func:`amppi.outer_loop.design_size`)."""
         return design_size(max(self.num_initial, 0), self.initial_design)
 
     def evaluations(self) -> int:
         """Evaluations per method and seed: the design's, then ``batch`` per iteration
-        (:func:`amppi.loop.evaluations`; the optimisers' budget and a cell's rows)."""
+        (:func:`amppi.outer_loop.evaluations`; the optimisers' budget and a cell's rows)."""
         return evaluations(self.iterations, self.design_size(), self.batch)
 
     def factory_options(self, method: str) -> dict:
@@ -189,9 +184,12 @@ class SweepConfig:
         return tuple(sorted((k, v) for s, k, v in self.system_options if s == system))
 
     def method_options(self, method: str) -> dict:
+        """The ``--set`` options of ``method``, by key."""
+        """The ``--set`` options of ``method``, by key."""
         return {key: value for m, key, value in self.options if m == method}
 
     def eval_config(self) -> EvalConfig:
+        """The evaluation's sizes (K, T, n_e, n_s); ``None`` where the task's apply."""
         return EvalConfig(
             num_samples=self.num_samples,
             horizon=self.horizon,

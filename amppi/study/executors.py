@@ -1,8 +1,8 @@
 """Where a sweep's groups of cells run: here, one after another, or as tasks on a Ray cluster.
 
-An executor takes ``work(group) -> timing`` (``experiments.sweep.run_group`` bound to
+An executor takes ``work(group) -> timing`` (``amppi.study.sweep.run_group`` bound to
 a config and an output folder: it compiles and runs one group and writes its cells
-atomically) and the groups that :func:`experiments.cell_groups.plan_groups` left to do,
+atomically) and the groups that :func:`amppi.study.cell_groups.plan_groups` left to do,
 and returns the timings in the order of ``groups``.
 
 - ``local`` runs every group in this process, a system's cells batched into one
@@ -10,7 +10,7 @@ and returns the timings in the order of ``groups``.
 - ``ray`` sends every (system, method, seed) cell (grouping ``cell``) as a Ray task to
   a running cluster: ``num_gpus=1`` per task if the cluster has GPUs (Ray then gives
   every task a fresh worker process that sees one GPU), else ``num_cpus=1``. The code
-  of ``amppi`` and ``experiments`` travels with the job (Ray ``py_modules``); the
+  of ``amppi`` travels with the job (Ray ``py_modules``); the
   nodes need the dependencies installed, and ``--out`` must name a folder that every
   node sees at the same absolute path (a shared file system; the tasks also use the
   driver's JAX compilation cache folder, made absolute). A task whose worker
@@ -31,15 +31,15 @@ from pathlib import Path
 import jax
 
 import amppi
-import experiments
-from experiments.cell_groups import Group
+from amppi.study.cell_groups import Group
 
 __all__ = ["GROUPING", "NAMES", "run", "run_local", "run_ray"]
 
 Work = Callable[[Group], dict]
 
-# executor -> how plan_groups batches the unfinished cells for it
+#: executor -> how plan_groups batches the unfinished cells for it.
 GROUPING = {"local": "system", "ray": "cell"}
+#: The executors' names.
 NAMES = tuple(GROUPING)
 
 
@@ -111,7 +111,7 @@ def run_ray(
 
     started = not ray.is_initialized()
     if started:
-        code = [_package_dir(amppi), _package_dir(experiments)]
+        code = [_package_dir(amppi)]
         ray.init(address=address, runtime_env={"py_modules": code})
     try:
         has_gpus = ray.cluster_resources().get("GPU", 0) > 0

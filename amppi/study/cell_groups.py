@@ -4,7 +4,7 @@ A *cell* is one (system, method, seed): one file of rows
 (:func:`amppi.records.rows.cell_path`). A :class:`Group` is the cells that one
 compiled run computes, its methods in lock-step and
 its seeds vmapped; :func:`plan_groups` groups the unfinished cells as an executor wants
-them (:data:`experiments.executors.GROUPING`).
+them (:data:`amppi.study.executors.GROUPING`).
 """
 
 from __future__ import annotations
@@ -20,20 +20,28 @@ from amppi.records import rows as result_rows
 
 __all__ = ["GROUPINGS", "Group", "Planned", "cells", "plan_groups", "task"]
 
+#: How unfinished cells are batched into runs: a system's, a method's, or one cell each.
+#: How unfinished cells are batched into runs: a system's, a method's, or one cell each.
 GROUPINGS = ("system", "method", "cell")
 
 
 class Planned(Protocol):
-    """What planning reads of a sweep's config (:class:`experiments.sweep_config.SweepConfig`)."""
+    """What planning reads of a sweep's config (:class:`amppi.study.config.SweepConfig`)."""
 
     @property
-    def systems(self) -> tuple[str, ...]: ...
+    def systems(self) -> tuple[str, ...]:
+        """The systems of the sweep."""
+        ...
 
     @property
-    def methods(self) -> tuple[str, ...]: ...
+    def methods(self) -> tuple[str, ...]:
+        """The methods of the sweep."""
+        ...
 
     @property
-    def seeds(self) -> int: ...
+    def seeds(self) -> int:
+        """The number of seeds, run as seeds ``0 .. seeds - 1``."""
+        ...
 
 
 @functools.cache

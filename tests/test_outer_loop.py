@@ -8,7 +8,8 @@ import pytest
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import make
-from amppi.loop import (
+from amppi.optim import registry
+from amppi.outer_loop import (
     EvalConfig,
     concatenate,
     evaluations,
@@ -17,7 +18,6 @@ from amppi.loop import (
     make_run,
     make_trajectory,
 )
-from amppi.optim import registry
 
 
 def test_decode_maps_the_cube_to_table_1_ranges():

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 
 def test_cpu_runs_get_the_cpu_flags_once(monkeypatch):
@@ -50,7 +50,7 @@ REPORT = (
     "with warnings.catch_warnings(record=True) as caught:\n"
     "    {before}\n"
     "    import amppi\n"
-    "    import amppi.runtime.xla_flags\n"
+    "    import amppi.workarounds.xla_flags\n"
     "print(repr(os.environ.get('XLA_FLAGS', '')))\n"
     "print(sum('XLA flags' in str(w.message) for w in caught))\n"
 )

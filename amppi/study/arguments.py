@@ -1,4 +1,4 @@
-"""The sweep's command line: one flag per :class:`~experiments.sweep_config.SweepConfig`
+"""The sweep's command line: one flag per :class:`~amppi.study.config.SweepConfig`
 field (:data:`FLAGS`, with its help) and :func:`parse_args`.
 
 The defaults are the dataclass's, and ``--help`` shows each; a config that does not
@@ -11,10 +11,11 @@ import argparse
 import dataclasses
 
 from amppi import envs
-from amppi.loop import INITIAL_DESIGNS
 from amppi.optim import registry as optim
-from experiments import executors
-from experiments.sweep_config import DEFAULT_METHODS, EXIT_TIME_BUDGET, SweepConfig
+from amppi.outer_loop import INITIAL_DESIGNS
+from amppi.study import executors
+from amppi.study.config import DEFAULT_METHODS, EXIT_TIME_BUDGET, SweepConfig
+from amppi.study.programs import program
 
 __all__ = ["FLAGS", "parse_args", "parse_option"]
 
@@ -24,6 +25,10 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def parse_option(text: str) -> tuple[str, str, object]:
+    """``--set METHOD.KEY=VALUE`` as ``(method, key, value)``, the value a Python literal
+    where it reads as one (:func:`amppi.optim.registry.option_value`)."""
+    """``--set METHOD.KEY=VALUE`` as ``(method, key, value)``, the value a Python literal
+    where it reads as one (:func:`amppi.optim.registry.option_value`)."""
     head, sep, value = text.partition("=")
     method, dot, key = head.partition(".")
     if not (sep and dot and method and key):
@@ -31,8 +36,8 @@ def parse_option(text: str) -> tuple[str, str, object]:
     return method, key, optim.option_value(value)
 
 
-# (flag, argparse keywords): one row per SweepConfig field, in --help's order; a row
-# without a default takes the dataclass's
+#: ``(flag, argparse keywords)``: one row per SweepConfig field, in --help's order; a row
+#: without a default takes the dataclass's.
 FLAGS: tuple[tuple[str, dict], ...] = (
     (
         "--systems",
@@ -206,7 +211,7 @@ def _help_with_default(keywords: dict, default: object) -> dict:
 def parse_args(argv: list[str] | None = None) -> SweepConfig:
     """Parse the command line into a validated :class:`SweepConfig` (exit 2 on bad input)."""
     parser = argparse.ArgumentParser(
-        prog="python -m experiments.sweep",
+        prog=program("sweep"),
         description="Tune MPPI's temperature, noise and Gamma model distribution with each "
         "optimiser on the paper's systems (Algorithm 3), and write results, Figure 3, Table 2 "
         "and their statistics.",

@@ -1,13 +1,13 @@
 """A run's carry on disk: one ``.npz`` file per group, written atomically after every chunk.
 
-A checkpoint holds everything a chunked run (:func:`amppi.loop.make_chunked_run`) needs
+A checkpoint holds everything a chunked run (:func:`amppi.outer_loop.make_chunked_run`) needs
 to go on from where it stopped, and the history so far:
 
-- ``carry.<i>``: the leaves of the vmapped :class:`~amppi.loop.RunCarry` (optimiser
+- ``carry.<i>``: the leaves of the vmapped :class:`~amppi.outer_loop.RunCarry` (optimiser
   states, keys, iteration counter), in ``jax.tree.flatten`` order, seeds leading and
   unpadded. Typed PRNG keys are stored as their ``jax.random.key_data`` (uint32) and
   rebuilt with ``jax.random.wrap_key_data`` and the recorded implementation.
-- ``history.<field>``: the :class:`~amppi.loop.RunResult` of iterations ``0..k-1``,
+- ``history.<field>``: the :class:`~amppi.outer_loop.RunResult` of iterations ``0..k-1``,
   ``(seeds, methods, rows, ...)``, one row per evaluation (``rows`` = k with one
   candidate per iteration; the design's, then ``batch`` per iteration with ``--batch``);
   ``elapsed``: ``(k,)`` run seconds at which each iteration finished.
@@ -36,12 +36,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from amppi.loop import RunResult
+from amppi.outer_loop import RunResult
 from amppi.records import atomic
 from amppi.records import rows as result_rows
 
 __all__ = ["FORMAT", "CheckpointError", "load", "read_manifest", "save"]
 
+#: The checkpoint file's format version, refused when it differs.
+#: The checkpoint file's format version, refused when it differs.
 FORMAT = 1
 PyTree = Any
 
@@ -62,7 +64,7 @@ def save(
     Args:
         path: the ``.npz`` file.
         carry: the vmapped run carry, every leaf with the seeds leading.
-        history: the :class:`~amppi.loop.RunResult` so far, ``(seeds, methods, rows,
+        history: the :class:`~amppi.outer_loop.RunResult` so far, ``(seeds, methods, rows,
             ...)``, one row per evaluation.
         elapsed: ``(k,)`` seconds at which each of the ``k`` iterations finished.
         manifest: JSON-serialisable settings; ``leaves`` and ``format`` are added.

@@ -1,0 +1,81 @@
+"""What :func:`~amppi.tuning.tune` and :func:`~amppi.tuning.tune_host` share: the seeds,
+the run's plan (its options checked once) and the :class:`~amppi.tuning.result.TuneResult`
+of a history."""
+
+from __future__ import annotations
+
+import numbers
+import types
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from amppi.checks import check_int
+from amppi.envs.base import Task
+from amppi.outer_loop.builder import (
+    DEFAULT_NUM_INITIAL,
+    OptimiserFactory,
+    OptionError,
+    RunPlan,
+    resolve_methods,
+)
+from amppi.tuning.result import TuneResult, best_point, row_iterations
+
+__all__ = ["Method"]
+
+#: A method of a run: a registry name, or ``(name, factory)`` for an optimiser of one's own.
+Method = str | tuple[str, OptimiserFactory]
+
+
+def seeds_tuple(seeds: int | Sequence[int]) -> tuple[int, ...]:
+    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise ValueError(f"seeds must be >= 1 or a sequence of seeds, got {seeds!r}")
+        return tuple(range(int(seeds)))
+    seed_list = tuple(int(s) for s in seeds)
+    if not seed_list or len(set(seed_list)) != len(seed_list):
+        raise ValueError(f"seeds must be distinct and at least one, got {seeds!r}")
+    return seed_list
+
+
+def make_plan(
+    task: Task,
+    methods: Method | Sequence[Method],
+    options: Mapping[str, Mapping[str, Any]] | None,
+    iterations: int,
+    num_initial: int | None,
+    initial_design: str,
+    batch: int,
+) -> RunPlan:
+    """The run's :class:`RunPlan`, its optimisers built once to check their options."""
+    check_int("iterations", iterations, 1)
+    check_int("batch", batch, 1)
+    num_initial = DEFAULT_NUM_INITIAL if num_initial is None else num_initial
+    plan = RunPlan(
+        resolve_methods(methods, options), iterations, num_initial, initial_design, batch
+    )
+    try:
+        plan.optimisers(task.space.ndim)
+    except OptionError as error:
+        raise ValueError(f"options[{error.method!r}]: {error}") from None
+    return plan
+
+
+def make_result(task, plan, seed_list, config, history, progress) -> TuneResult:
+    """The :class:`TuneResult` of a ``(methods, seeds, evaluations, ...)`` history."""
+    row_iteration = row_iterations(history.g.shape[-1], plan.design_size, plan.batch)
+    best = {
+        name: best_point(task, name, history, seed_list, m, row_iteration)
+        for m, name in enumerate(plan.names)
+    }
+    return TuneResult(
+        task=task,
+        methods=plan.names,
+        seeds=seed_list,
+        config=config,
+        history=history,
+        best=types.MappingProxyType(best),
+        compile_s=progress.compile_s,
+        run_s=progress.now(),
+        batch=plan.batch,
+        design_size=plan.design_size,
+    )
