@@ -29,7 +29,7 @@ import math
 import statistics
 import time
 
-from amppi.runtime import xla_flags  # noqa: E402
+from amppi.workarounds import xla_flags  # noqa: E402
 
 xla_flags.configure()
 

@@ -83,7 +83,7 @@ import time
 from collections.abc import Callable, Sequence
 from importlib import metadata
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 xla_flags.configure()
 
@@ -94,7 +94,7 @@ import numpy as np  # noqa: E402
 from amppi.control import MPPIParams, mppi_weights, realtime, rollout_cost  # noqa: E402
 from amppi.distributions import GammaParams, sample_theta  # noqa: E402
 from amppi.envs import pendulum  # noqa: E402
-from amppi.loop import make_controller  # noqa: E402
+from amppi.outer_loop import make_controller  # noqa: E402
 from benchmarks.common import machine, median_seconds  # noqa: E402
 
 PEERS = ("amppi", "pytorch_mppi", "jax_mppi")

@@ -11,14 +11,14 @@ from __future__ import annotations
 import argparse
 import time
 
-from amppi.runtime import xla_flags  # noqa: E402
+from amppi.workarounds import xla_flags  # noqa: E402
 
 xla_flags.configure()
 
 import jax  # noqa: E402
 
 from amppi import envs  # noqa: E402
-from amppi.loop import EvalConfig, make_evaluate  # noqa: E402
+from amppi.outer_loop import EvalConfig, make_evaluate  # noqa: E402
 from benchmarks.common import emit_table, machine  # noqa: E402
 
 

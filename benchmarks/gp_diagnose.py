@@ -28,7 +28,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 xla_flags.configure()
 

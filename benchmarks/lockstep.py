@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from amppi.runtime import xla_flags  # noqa: E402
+from amppi.workarounds import xla_flags  # noqa: E402
 
 xla_flags.configure()
 
@@ -20,8 +20,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from amppi import envs  # noqa: E402
-from amppi.loop import EvalConfig, make_run  # noqa: E402
 from amppi.optim import registry  # noqa: E402
+from amppi.outer_loop import EvalConfig, make_run  # noqa: E402
 from benchmarks.common import emit_table, machine, median_seconds  # noqa: E402
 
 

@@ -18,7 +18,7 @@ import argparse
 import os
 import time
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 xla_flags.configure()
 

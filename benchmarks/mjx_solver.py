@@ -1,6 +1,6 @@
 """Seconds per sweep iteration of each MJX system under each solver setting, in one run.
 
-One iteration of the sweep's adaptive loop (:func:`amppi.loop.make_run`) evaluates the
+One iteration of the sweep's adaptive loop (:func:`amppi.outer_loop.make_run`) evaluates the
 candidates of ``M`` lock-step methods for ``S`` seeds in one batched call: ``vmap`` over
 seeds of ``vmap`` over the ``M`` candidates of ``n_e`` episodes of MPPI (K rollouts of
 T control steps per episode step, then the true system's step). This script builds
@@ -43,7 +43,7 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 xla_flags.configure()
 
@@ -54,8 +54,8 @@ import numpy as np  # noqa: E402
 
 from amppi import envs  # noqa: E402
 from amppi.envs import mjx_common  # noqa: E402
-from amppi.loop import EvalConfig, make_controller, make_run  # noqa: E402
 from amppi.optim import registry  # noqa: E402
+from amppi.outer_loop import EvalConfig, make_controller, make_run  # noqa: E402
 from benchmarks.common import machine, median_seconds  # noqa: E402
 from benchmarks.mjx_systems import mid_params  # noqa: E402
 

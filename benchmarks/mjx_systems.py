@@ -33,7 +33,7 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 xla_flags.configure()
 
@@ -47,7 +47,7 @@ from amppi.control import MPPIParams  # noqa: E402
 from amppi.distributions import GammaParams, sample_theta  # noqa: E402
 from amppi.envs import mjx_common  # noqa: E402
 from amppi.envs.base import Task  # noqa: E402
-from amppi.loop import make_controller  # noqa: E402
+from amppi.outer_loop import make_controller  # noqa: E402
 from benchmarks.common import machine, median_seconds  # noqa: E402
 
 PANDA_SAMPLES, PANDA_HORIZON, PANDA_TARGET_HZ = 500, 30, 125.0

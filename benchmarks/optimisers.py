@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from amppi.runtime import xla_flags  # noqa: E402
+from amppi.workarounds import xla_flags  # noqa: E402
 
 xla_flags.configure()
 

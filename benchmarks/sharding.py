@@ -35,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from amppi.runtime import xla_flags
+from amppi.workarounds import xla_flags
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -89,7 +89,7 @@ import numpy as np  # noqa: E402
 from amppi import envs, multi_device  # noqa: E402
 from amppi.control import Controller  # noqa: E402
 from amppi.envs.base import Task  # noqa: E402
-from amppi.loop import EvalConfig, make_controller  # noqa: E402
+from amppi.outer_loop import EvalConfig, make_controller  # noqa: E402
 from benchmarks.common import machine  # noqa: E402
 
 

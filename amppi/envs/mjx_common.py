@@ -48,7 +48,7 @@ import mujoco
 import numpy as np
 from jaxtyping import Array, Float, Scalar
 
-from amppi.runtime import linalg
+from amppi.workarounds import linalg
 
 __all__ = [
     "DEFAULT_SOLVER",

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from amppi.envs import c_mujoco, fetch_reach, half_cheetah, make
-from amppi.loop import EvalConfig, make_evaluate
+from amppi.outer_loop import EvalConfig, make_evaluate
 
 STEPS = 12
 

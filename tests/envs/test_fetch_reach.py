@@ -9,7 +9,7 @@ import pytest
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import fetch_reach, make, mjx_common
-from amppi.loop import make_controller
+from amppi.outer_loop import make_controller
 from tests.envs.rollouts import batched_rollouts
 
 STEPS = 50

@@ -31,7 +31,7 @@ from amppi.envs.panda.reach import (
     panda_ranges,
     storm_remaining_times,
 )
-from amppi.loop import make_controller
+from amppi.outer_loop import make_controller
 
 TRUE_THETA = jnp.array([0.3, 0.1, 0.6])
 CONFIG = PandaReachConfig()

@@ -16,7 +16,7 @@ from amppi import envs
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import fetch_reach, half_cheetah, mjx_common
-from amppi.loop import EvalConfig, make_evaluate
+from amppi.outer_loop import EvalConfig, make_evaluate
 
 
 def test_settings_validate_their_fields():

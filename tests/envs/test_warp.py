@@ -22,7 +22,7 @@ import pytest
 from amppi.control import MPPIParams
 from amppi.distributions import GammaParams
 from amppi.envs import fetch_reach, half_cheetah, make, mjx_common
-from amppi.loop import EvalConfig, make_evaluate
+from amppi.outer_loop import EvalConfig, make_evaluate
 from tests.envs.test_fetch_reach import c_trajectory, step_without_jdotv
 
 CONTROL_STEPS = {"half_cheetah": 20, "fetch_reach": 5}  # x SUBSTEPS = 100 physics steps
