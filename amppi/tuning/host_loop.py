@@ -7,6 +7,7 @@ user's ``evaluate(phi, psi) -> g`` once per candidate.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -25,15 +26,50 @@ from amppi.tuning.user_task import as_task
 __all__ = ["tune_host"]
 
 
+#: The largest finite g a history holds (its values are float32).
+_G_MAX = float(np.finfo(np.float32).max)
+
+
 def _host_g(evaluate: Callable, params, psi) -> float:
-    """``evaluate(phi, psi)`` as a float; a value that is not a number is refused."""
+    """``evaluate(phi, psi)`` as a float: a real number, or a 0-d/1-element numeric array.
+
+    ``None`` (a forgotten ``return``), strings, booleans and finite values beyond float32's
+    range are refused; NaN and infinities are failed evaluations, kept as NaN/inf.
+
+    Raises:
+        ValueError: for any other value, naming it.
+    """
     value = evaluate(params, psi)
-    try:
-        return float(np.asarray(value, dtype=float).reshape(()))
-    except (TypeError, ValueError):
+    array = np.asarray(value) if not isinstance(value, (str, bytes, bool)) else None
+    if array is None or array.size != 1 or array.dtype.kind not in "iuf":
+        hint = " (did evaluate forget to return?)" if value is None else ""
         raise ValueError(
-            f"evaluate(phi, psi) must return a number g (the value to maximise), got {value!r}"
-        ) from None
+            f"evaluate(phi, psi) must return a number g (the value to maximise), "
+            f"got {value!r}{hint}"
+        )
+    g = float(array.reshape(()))
+    if np.isfinite(g) and abs(g) > _G_MAX:
+        raise ValueError(
+            f"evaluate(phi, psi) returned g = {g!r}, beyond float32's range (+-{_G_MAX:.3g}) "
+            "in which the optimisers work: rescale g"
+        )
+    return g
+
+
+def _failure_warning(names: Sequence[str], g: np.ndarray) -> str | None:
+    """One line on the non-finite values of ``g`` ``(methods, seeds, rows)``, or ``None``."""
+    failed = ~np.isfinite(g)
+    if not failed.any():
+        return None
+    per_method = ", ".join(
+        f"{name} {int(failed[m].sum())}/{failed[m].size}"
+        for m, name in enumerate(names)
+        if failed[m].any()
+    )
+    line = f"{int(failed.sum())} of {failed.size} evaluations failed (non-finite g): {per_method}"
+    if failed.reshape(failed.shape[0], -1).all(axis=1).any():
+        line += "; a method whose every evaluation failed has no best point"
+    return line
 
 
 def tune_host(
@@ -83,7 +119,15 @@ def tune_host(
 
     Raises:
         ValueError: as :func:`tune` does, and when ``evaluate`` returns something that
-            is not a number.
+            is not a number (``None``, a string, a boolean, a finite value beyond
+            float32's range).
+        Exception: whatever ``evaluate`` raises (or a ``KeyboardInterrupt``) propagates
+            with the iterations finished before it kept: its ``partial_result``
+            attribute is their :class:`TuneResult` (``None`` if none finished).
+
+    Warns:
+        UserWarning: when some evaluations returned a non-finite g, with their count
+            per method.
 
     Example (``examples/gym_pendulum_host.py`` tunes MPPI on gymnasium's Pendulum-v1)::
 
@@ -128,6 +172,7 @@ def tune_host(
             np.full(g.shape, -1, np.int32),
         )
 
+    parts = []  # (seeds, methods, rows, ...) pieces, one per finished iteration
     try:
         with report.compiling():
             start = jax.jit(jax.vmap(steps.start)).lower(keys).compile()
@@ -137,7 +182,6 @@ def tune_host(
             g_shape = jax.ShapeDtypeStruct(asked_x.shape[:-1], jnp.float32)
             tell = jax.jit(jax.vmap(steps.tell)).lower(asked, asked_x, g_shape).compile()
         report.run_clock()
-        parts = []  # (seeds, methods, rows, ...) pieces
         if design:
             points = np.asarray(jax.jit(jax.vmap(steps.design_points))(keys))  # (S, n, d)
             g = scores(points)
@@ -168,8 +212,27 @@ def tune_host(
                 )
             )
             report(t, g)
-    finally:
+    except BaseException as error:  # the user's simulator, or Ctrl-C: keep what finished
         report.close()
+        error.partial_result = _result(task, plan, seed_list, config, parts, report)
+        done = 0 if error.partial_result is None else error.partial_result.history.g.shape[-1]
+        error.add_note(
+            f"amppi.tune_host: the {done} finished evaluation rows per method and seed are "
+            "in this exception's partial_result"
+        )
+        raise
+    report.close()
+    result = _result(task, plan, seed_list, config, parts, report)
+    line = _failure_warning(plan.names, result.history.g)
+    if line is not None:
+        warnings.warn(f"tune_host: {line}", stacklevel=2)
+    return result
+
+
+def _result(task, plan, seed_list, config, parts, report) -> TuneResult | None:
+    """The :class:`TuneResult` of the finished iterations' ``parts`` (``None``: none)."""
+    if not parts:
+        return None
     history = RunResult(
         *(np.swapaxes(np.concatenate(leaves, axis=2), 0, 1) for leaves in zip(*parts, strict=True))
     )
