@@ -4,8 +4,8 @@ One module per job:
 
 - :mod:`~amppi.analysis.stats.curves`: the averaged cumulative reward per seed, grouped
   into (system, method) cells, with each seed's end point and area under the curve.
-- :mod:`~amppi.analysis.stats.bootstrap`: percentile bootstrap intervals over seeds and
-  Figure 3's band.
+- :mod:`~amppi.analysis.stats.bootstrap`: percentile bootstrap intervals over seeds (pair
+  by pair for matched seeds) and Figure 3's band.
 - :mod:`~amppi.analysis.stats.significance`: paired and unpaired rank tests, Holm's
   correction, and the bootstrap probability that one method is ahead of another.
 - :mod:`~amppi.analysis.stats.ranking`: per system, every method against the best.
@@ -27,6 +27,7 @@ from amppi.analysis.stats.bootstrap import (
     bootstrap_means,
     cell_rng,
     mean_curve_interval,
+    paired_bootstrap_means,
     percentile_interval,
 )
 from amppi.analysis.stats.boundary import BoundaryShare, boundary_shares
@@ -38,6 +39,7 @@ from amppi.analysis.stats.claims import (
     Claim,
     adjust_family,
     claim,
+    difference_interval,
     largest_gap,
     paper_claims,
 )
@@ -50,7 +52,7 @@ from amppi.analysis.stats.curves import (
     seed_curves,
 )
 from amppi.analysis.stats.markdown import boundary_table, claims_table, markdown_table, report
-from amppi.analysis.stats.ranking import CellStats, Summary, compare, rank_against_best
+from amppi.analysis.stats.ranking import CellStats, Summary, compare, matched, rank_against_best
 from amppi.analysis.stats.significance import (
     DEFAULT_ALPHA,
     holm_adjust,
@@ -85,12 +87,15 @@ __all__ = [
     "claim",
     "claims_table",
     "compare",
+    "difference_interval",
     "end_points",
     "holm_adjust",
     "largest_gap",
     "markdown_table",
+    "matched",
     "mean_curve_interval",
     "min_attainable_p",
+    "paired_bootstrap_means",
     "paired_test_p",
     "paper_claims",
     "percentile_interval",

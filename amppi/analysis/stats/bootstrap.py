@@ -2,9 +2,11 @@
 
 Seeds are drawn with replacement, independently per (system, method), from a
 generator seeded by ``(seed, system, method, what)`` (:func:`cell_rng`), so a cell's
-interval does not change when other cells are added. The percentile bootstrap
-under-covers with few seeds (with 3 seeds there are only 10 distinct resamples); read
-its intervals beside the seed count and the rank test
+interval does not change when other cells are added. A difference between two methods
+whose seeds are matched pairs is resampled pair by pair (:func:`paired_bootstrap_means`:
+the same seed indices for both), the bootstrap that goes with a paired test. The
+percentile bootstrap under-covers with few seeds (with 3 seeds there are only 10
+distinct resamples); read its intervals beside the seed count and the rank test
 (:mod:`amppi.analysis.stats.significance`).
 """
 
@@ -25,6 +27,7 @@ __all__ = [
     "bootstrap_means",
     "cell_rng",
     "mean_curve_interval",
+    "paired_bootstrap_means",
     "percentile_interval",
 ]
 
@@ -59,6 +62,37 @@ def bootstrap_means(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return np.nanmean(values[draws], axis=1)
+
+
+def paired_bootstrap_means(
+    rng: np.random.Generator,
+    first: np.ndarray,
+    second: np.ndarray,
+    resamples: int = DEFAULT_RESAMPLES,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Means of two matched samples resampled with the same indices (pairs kept together).
+
+    Args:
+        rng: the generator that draws the resampled indices.
+        first, second: ``(n,)`` matched values: entry ``i`` of both is seed ``i``.
+        resamples: how many bootstrap resamples ``R``.
+
+    Returns:
+        ``(first_means, second_means)``, each ``(R,)``; draw ``r`` of both is over the
+        same resampled seeds, so ``first_means - second_means`` is the bootstrap of the
+        mean seed-by-seed difference (NaNs for ``n = 0``).
+
+    Raises:
+        ValueError: ``first`` and ``second`` are not two ``(n,)`` arrays.
+    """
+    a = np.asarray(first, dtype=float)
+    b = np.asarray(second, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"paired samples must be two (n,) arrays, got {a.shape} and {b.shape}")
+    if a.size == 0:
+        return np.full(resamples, np.nan), np.full(resamples, np.nan)
+    draws = rng.integers(0, a.size, (resamples, a.size))
+    return a[draws].mean(axis=1), b[draws].mean(axis=1)
 
 
 def percentile_interval(draws: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:

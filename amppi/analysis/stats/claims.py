@@ -7,8 +7,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from amppi.analysis.stats.bootstrap import DEFAULT_LEVEL, percentile_interval
-from amppi.analysis.stats.ranking import CellStats, compare
+from amppi.analysis.stats.bootstrap import (
+    DEFAULT_LEVEL,
+    DEFAULT_RESAMPLES,
+    cell_rng,
+    paired_bootstrap_means,
+    percentile_interval,
+)
+from amppi.analysis.stats.ranking import CellStats, Summary, compare, matched
 from amppi.analysis.stats.significance import DEFAULT_ALPHA, holm_adjust
 
 __all__ = [
@@ -19,6 +25,7 @@ __all__ = [
     "Claim",
     "adjust_family",
     "claim",
+    "difference_interval",
     "largest_gap",
     "paper_claims",
 ]
@@ -40,8 +47,13 @@ class Claim:
     Attributes:
         difference, low, high: mean(ahead) - mean(behind) (for regrets: behind - ahead,
             so positive always means ``ahead`` is ahead) with its bootstrap interval.
-        relative, rel_low, rel_high: the difference over ``|mean(behind)|``, to set
-            systems of different reward scales side by side.
+            Paired: the mean seed-by-seed difference over the seeds both hold, its
+            interval from resampling those seeds (the same indices for both methods,
+            :func:`~amppi.analysis.stats.bootstrap.paired_bootstrap_means`); unpaired:
+            the difference of the two means, from independent resamples of each.
+        relative, rel_low, rel_high: the difference over ``|mean(behind)|`` (over the
+            same seeds and resamples), to set systems of different reward scales side
+            by side.
         paired: whether the rank test paired the seeds (Wilcoxon signed-rank) or not
             (Mann-Whitney U); see :func:`~amppi.analysis.stats.ranking.compare`.
         p: one-sided rank-test p that ``ahead`` is ahead; ``p_reversed`` the other way.
@@ -71,6 +83,67 @@ class Claim:
     p_adjusted: float
     p_reversed_adjusted: float
     verdict: str
+
+    @property
+    def other_leads(self) -> bool:
+        """Whether the evidence points the other way: ``behind`` is ahead.
+
+        True for a ``"reversed"`` verdict, and for a claim not shown whose difference
+        is below 0; such a claim is read by its reversed test (``p_reversed``,
+        ``p_reversed_adjusted``).
+        """
+        return self.verdict == "reversed" or (self.verdict != "holds" and self.difference < 0)
+
+
+def difference_interval(
+    a: Summary,
+    b: Summary,
+    rng: np.random.Generator,
+    higher_is_better: bool = True,
+    resamples: int = DEFAULT_RESAMPLES,
+    level: float = DEFAULT_LEVEL,
+) -> tuple[bool, tuple[float, float, float], tuple[float, float, float]]:
+    """The difference ``a - b`` of two summaries' means, with its bootstrap interval.
+
+    Where the two share seeds (a sweep's matched pairs), the difference is the mean of
+    the seed-by-seed differences over those seeds, resampled pair by pair from ``rng``
+    (:func:`~amppi.analysis.stats.bootstrap.paired_bootstrap_means`), the interval
+    that goes with the paired rank test; else the difference of the two means, from
+    their own independent draws (:attr:`Summary.draws`), and ``rng`` is not used.
+
+    Args:
+        a, b: one metric of two methods (:class:`~amppi.analysis.stats.ranking.Summary`).
+        rng: the generator of the paired resamples.
+        higher_is_better: rewards (True); for regrets the sign is flipped (``b - a``),
+            so positive always means ``a`` is ahead.
+        resamples: paired bootstrap resamples.
+        level: the interval's coverage.
+
+    Returns:
+        ``(paired, (difference, low, high), (relative, rel_low, rel_high))``: the
+        relative one is over ``|mean(b)|`` of the same seeds (and resamples).
+    """
+    sign = 1.0 if higher_is_better else -1.0
+    first, second = matched(a, b)
+    paired = bool(first.size)
+    if paired:
+        draws_a, draws_b = paired_bootstrap_means(rng, first, second, resamples)
+        mean_a, mean_b = float(first.mean()), float(second.mean())
+    else:
+        draws_a, draws_b = a.draws, b.draws
+        mean_a, mean_b = a.mean, b.mean
+    diff_draws = sign * (draws_a - draws_b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel_draws = diff_draws / np.abs(draws_b)
+    low, high = percentile_interval(diff_draws, level)
+    rel_low, rel_high = percentile_interval(rel_draws, level)
+    difference = sign * (mean_a - mean_b)
+    relative = difference / abs(mean_b) if mean_b else float("nan")
+    return (
+        paired,
+        (difference, float(low), float(high)),
+        (relative, float(rel_low), float(rel_high)),
+    )
 
 
 def _verdict(low: float, high: float, p: float, p_reversed: float, alpha: float) -> str:
@@ -109,32 +182,34 @@ def claim(
     higher_is_better: bool = True,
     alpha: float = DEFAULT_ALPHA,
     level: float = DEFAULT_LEVEL,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
 ) -> Claim:
     """Check "``ahead`` is ahead of ``behind`` on ``system``" on ``metric`` (end | auc).
 
     Args:
-        stats: :func:`rank_against_best`'s output (its bootstrap draws are reused, so the
-            difference's interval is consistent with the table's).
+        stats: :func:`rank_against_best`'s output.
         system, ahead, behind: names as in the results.
         metric: ``"end"`` (Figure 3's end point) or ``"auc"`` (area under its curve).
         higher_is_better: rewards (True) or regrets (False).
         alpha: the rank test's level for the verdict.
         level: the interval's coverage.
+        resamples, seed: the paired bootstrap of the difference
+            (:func:`difference_interval`), its generator seeded by ``(seed, system,
+            ahead, behind, metric)``; an unpaired claim reuses the table's draws.
 
     Raises:
         KeyError: ``system``, ``ahead`` or ``behind`` is not in ``stats``.
+        ValueError: ``metric`` is neither ``"end"`` nor ``"auc"``.
     """
     if metric not in ("end", "auc"):
         raise ValueError(f"metric must be 'end' or 'auc', got {metric!r}")
     by_method = {s.method: getattr(s, metric) for s in stats[system]}
     a, b = by_method[ahead], by_method[behind]
-    sign = 1.0 if higher_is_better else -1.0
-    diff_draws = sign * (a.draws - b.draws)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rel_draws = diff_draws / np.abs(b.draws)
-    low, high = percentile_interval(diff_draws, level)
-    rel_low, rel_high = percentile_interval(rel_draws, level)
-    difference = sign * (a.mean - b.mean)
+    rng = cell_rng(seed, system, ahead, behind, metric, "paired")
+    _, (difference, low, high), (relative, rel_low, rel_high) = difference_interval(
+        a, b, rng, higher_is_better, resamples, level
+    )
     p, paired = compare(a, b, higher_is_better)
     p_reversed, _ = compare(b, a, higher_is_better)
     return Claim(
@@ -145,17 +220,17 @@ def claim(
         n_ahead=a.n,
         n_behind=b.n,
         difference=difference,
-        low=float(low),
-        high=float(high),
-        relative=difference / abs(b.mean) if b.mean else float("nan"),
-        rel_low=float(rel_low),
-        rel_high=float(rel_high),
+        low=low,
+        high=high,
+        relative=relative,
+        rel_low=rel_low,
+        rel_high=rel_high,
         paired=paired,
         p=p,
         p_reversed=p_reversed,
         p_adjusted=p,
         p_reversed_adjusted=p_reversed,
-        verdict=_verdict(float(low), float(high), p, p_reversed, alpha),
+        verdict=_verdict(low, high, p, p_reversed, alpha),
     )
 
 
@@ -164,6 +239,8 @@ def paper_claims(
     metrics: Sequence[str] = ("end", "auc"),
     alpha: float = DEFAULT_ALPHA,
     level: float = DEFAULT_LEVEL,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
 ) -> list[Claim]:
     """The pairwise claims of the paper's section 5.4, on every system holding both methods.
 
@@ -175,12 +252,23 @@ def paper_claims(
 
     Each system's claims are one family (2 x 4 pairs x 2 metrics = 16 with every method
     present), Holm-corrected (:func:`adjust_family`); the verdicts use the adjusted p.
+    ``resamples`` and ``seed``: each claim's paired bootstrap (:func:`claim`).
     """
     out = []
     for system, rows in stats.items():
         present = {s.method for s in rows}
         family = [
-            claim(stats, system, ahead, behind, m, alpha=alpha, level=level)
+            claim(
+                stats,
+                system,
+                ahead,
+                behind,
+                m,
+                alpha=alpha,
+                level=level,
+                resamples=resamples,
+                seed=seed,
+            )
             for ahead in PAPER_BORE
             for behind in (*PAPER_GP, *PAPER_BEHIND)
             if {ahead, behind} <= present

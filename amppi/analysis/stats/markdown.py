@@ -106,13 +106,14 @@ def claims_table(
         floor = min_attainable_p(n, c.n_behind, paired=c.paired)
         if verdict == "not shown" and floor >= alpha:
             verdict += f" (p < {alpha:g} is out of reach of {c.n_ahead} vs {c.n_behind} seeds)"
+        test = "paired" if c.paired else "unpaired"
+        p, p_adjusted = c.p, c.p_adjusted
         lines.append(
             f"| {c.system} | {c.ahead} ahead of {c.behind} | {c.metric} | "
             f"{c.n_ahead} vs {c.n_behind} | "
             f"{_fmt(c.difference)} [{_fmt(c.low)}, {_fmt(c.high)}] | "
             f"{c.relative:+.1%} [{c.rel_low:+.1%}, {c.rel_high:+.1%}] | "
-            f"{'paired' if c.paired else 'unpaired'} | "
-            f"{_fmt_p(c.p)} | {_fmt_p(c.p_adjusted)} | {verdict} |"
+            f"{test} | {_fmt_p(p)} | {_fmt_p(p_adjusted)} | {verdict} |"
         )
     return "\n".join(lines)
 
@@ -158,7 +159,7 @@ def report(
     """
     cells = seed_curves(rows)
     stats = rank_against_best(cells, resamples=resamples, seed=seed, level=level)
-    claims = paper_claims(stats, alpha=alpha, level=level)
+    claims = paper_claims(stats, alpha=alpha, level=level, resamples=resamples, seed=seed)
     batches = sorted({c.batch for c in cells.values()} - {1})
     gaps = largest_gap(claims)
     seed_counts = sorted({s.end.n for rows_ in stats.values() for s in rows_})
@@ -198,7 +199,8 @@ def report(
             f"(family-wise error rate {alpha:g}). A claim holds when the difference's interval "
             f"lies above 0 and its Holm-adjusted p < {alpha:g}; reversed when it lies below 0 "
             f"and the opposite test's adjusted p < {alpha:g}; otherwise it is not shown by "
-            "these seeds.",
+            "these seeds. The difference's interval resamples the seeds both methods hold "
+            "pair by pair (the same seeds for both), as the paired test pairs them.",
             "",
             claims_table(claims, level, alpha),
         ]

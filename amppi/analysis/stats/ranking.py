@@ -21,7 +21,7 @@ from amppi.analysis.stats.bootstrap import (
 from amppi.analysis.stats.curves import Cell, areas, end_points
 from amppi.analysis.stats.significance import paired_test_p, probability_ahead, rank_test_p
 
-__all__ = ["CellStats", "Summary", "compare", "rank_against_best"]
+__all__ = ["CellStats", "Summary", "compare", "matched", "rank_against_best"]
 
 
 @dataclass(frozen=True)
@@ -50,17 +50,26 @@ class Summary:
         return int(self.values.size)
 
 
-def compare(ahead: Summary, behind: Summary, higher_is_better: bool = True) -> tuple[float, bool]:
+def matched(first: Summary, second: Summary) -> tuple[np.ndarray, np.ndarray]:
+    """The two summaries' values on the seeds both hold, seed by seed (``(n,)`` each)."""
+    _, i1, i2 = np.intersect1d(first.seeds, second.seeds, return_indices=True)
+    return first.values[i1], second.values[i2]
+
+
+def compare(
+    ahead: Summary, behind: Summary, higher_is_better: bool = True, two_sided: bool = False
+) -> tuple[float, bool]:
     """One-sided p that ``ahead``'s seeds beat ``behind``'s, and whether it was paired.
 
     Paired (:func:`~amppi.analysis.stats.significance.paired_test_p`) on the seeds both
     hold when they share at least one seed, as a sweep's methods do (common random
     numbers); else unpaired (:func:`~amppi.analysis.stats.significance.rank_test_p`).
+    ``two_sided``: the p that they differ in either direction instead.
     """
-    common, ia, ib = np.intersect1d(ahead.seeds, behind.seeds, return_indices=True)
-    if common.size:
-        return paired_test_p(ahead.values[ia], behind.values[ib], higher_is_better), True
-    return rank_test_p(ahead.values, behind.values, higher_is_better), False
+    a, b = matched(ahead, behind)
+    if a.size:
+        return paired_test_p(a, b, higher_is_better, two_sided), True
+    return rank_test_p(ahead.values, behind.values, higher_is_better, two_sided), False
 
 
 def _summarise(

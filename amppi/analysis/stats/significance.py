@@ -37,22 +37,30 @@ __all__ = [
 DEFAULT_ALPHA = 0.05
 
 
-def min_attainable_p(n: int, m: int, paired: bool = False) -> float:
-    """The smallest one-sided p of an exact rank test of ``n`` values against ``m``.
+def min_attainable_p(n: int, m: int, paired: bool = False, two_sided: bool = False) -> float:
+    """The smallest p of an exact rank test of ``n`` values against ``m``.
 
-    Unpaired (Mann-Whitney U): ``1 / C(n + m, n)``. Paired (Wilcoxon signed-rank, ``n``
-    pairs; ``m`` is ignored): ``2^-n``.
+    One-sided, unpaired (Mann-Whitney U): ``1 / C(n + m, n)``; paired (Wilcoxon
+    signed-rank, ``n`` pairs; ``m`` is ignored): ``2^-n``. Two-sided: twice that.
     """
+    factor = 2.0 if two_sided else 1.0
     if paired:
-        return 0.5**n if n else float("nan")
-    return 1.0 / math.comb(n + m, n) if n and m else float("nan")
+        return factor * 0.5**n if n else float("nan")
+    return factor / math.comb(n + m, n) if n and m else float("nan")
 
 
-def rank_test_p(ahead: np.ndarray, behind: np.ndarray, higher_is_better: bool = True) -> float:
+def rank_test_p(
+    ahead: np.ndarray,
+    behind: np.ndarray,
+    higher_is_better: bool = True,
+    two_sided: bool = False,
+) -> float:
     """One-sided Mann-Whitney U p-value that ``ahead``'s values tend to beat ``behind``'s.
 
-    Small p is evidence that ``ahead`` is ahead. scipy's default method is exact for
-    small samples without ties, so with 3 values against 3 the smallest p is 0.05
+    Small p is evidence that ``ahead`` is ahead; with ``two_sided=True``, that the two
+    differ in either direction (``higher_is_better`` then does not matter). scipy's
+    default method is exact for small samples without ties, so with 3 values against 3
+    the smallest one-sided p is 0.05
     (:func:`min_attainable_p`): a 3-seed comparison cannot reach p < 0.05.
     Non-finite values (failed seeds) are left out; NaN if either side is empty.
     """
@@ -61,16 +69,23 @@ def rank_test_p(ahead: np.ndarray, behind: np.ndarray, higher_is_better: bool = 
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     if not (a.size and b.size):
         return float("nan")
-    alternative = "greater" if higher_is_better else "less"
+    alternative = "two-sided" if two_sided else "greater" if higher_is_better else "less"
     return float(mannwhitneyu(a, b, alternative=alternative).pvalue)
 
 
-def paired_test_p(ahead: np.ndarray, behind: np.ndarray, higher_is_better: bool = True) -> float:
+def paired_test_p(
+    ahead: np.ndarray,
+    behind: np.ndarray,
+    higher_is_better: bool = True,
+    two_sided: bool = False,
+) -> float:
     """One-sided Wilcoxon signed-rank p that ``ahead`` beats ``behind`` pair by pair.
 
     Args:
         ahead, behind: ``(n,)`` matched values: entry ``i`` of both is seed ``i``.
         higher_is_better: rewards (True) or regrets (False).
+        two_sided: test that the pairs differ in either direction instead (its smallest
+            p is ``2^(1-n)``: 0.25 for 3 pairs, 0.002 for 10).
 
     Pairs where either value is not finite (a failed seed) are left out, and so are
     zero differences (scipy's ``zero_method="wilcox"``). The exact null distribution is
@@ -85,7 +100,8 @@ def paired_test_p(ahead: np.ndarray, behind: np.ndarray, higher_is_better: bool 
     diff = (a - b)[keep] if higher_is_better else (b - a)[keep]
     if not np.any(diff != 0):
         return float("nan")
-    return float(wilcoxon(diff, alternative="greater").pvalue)
+    alternative = "two-sided" if two_sided else "greater"
+    return float(wilcoxon(diff, alternative=alternative).pvalue)
 
 
 def holm_adjust(p_values: np.ndarray) -> np.ndarray:
