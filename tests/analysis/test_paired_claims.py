@@ -64,6 +64,33 @@ def test_the_paired_difference_is_over_the_seeds_both_methods_hold() -> None:
     assert c.p == pytest.approx(2.0**-9) and c.low > 4.5
 
 
+def test_reversed_rows_print_the_reversed_tests_p_and_its_holm_adjustment() -> None:
+    lead, luck = _seed_luck()
+    rng = np.random.default_rng(12)
+    # gp-homo ahead of bore-mlp on every seed; tpe only noisily so.
+    ranked = _ranked({"bore-mlp": luck, "gp-homo": lead, "tpe": luck + rng.normal(0, 30, 10)})
+    claims = stats.paper_claims(ranked, metrics=("end",))
+    by_behind = {c.behind: c for c in claims}
+    homo, tpe = by_behind["gp-homo"], by_behind["tpe"]
+    assert homo.verdict == "reversed" and homo.other_leads
+    assert homo.p > 0.99 and homo.p_reversed == pytest.approx(2.0**-10)
+    assert homo.p_reversed_adjusted == pytest.approx(2 * 2.0**-10)  # Holm over 2 reversals
+    assert homo.high < 0
+
+    table = stats.claims_table(claims)
+    row = next(line for line in table.splitlines() if "ahead of gp-homo" in line)
+    cells = [cell.strip() for cell in row.split("|")[1:-1]]
+    assert cells[6:] == ["paired, reversed: gp-homo ahead", "0.00098", "0.002", "reversed"]
+    assert f"{homo.p:.2g}" not in cells[7:9]  # never the forward p on a reversed row
+
+    # tpe leads by 5.6 only descriptively (not shown): still read by the reversed test
+    assert tpe.verdict == "not shown" and tpe.difference < 0 and tpe.other_leads
+    assert tpe.p == pytest.approx(0.6875) and tpe.p_reversed == pytest.approx(0.34765625)
+    row = next(line for line in table.splitlines() if "ahead of tpe" in line)
+    cells = [cell.strip() for cell in row.split("|")[1:-1]]
+    assert cells[6:] == ["paired, reversed: tpe ahead", "0.35", "0.35", "not shown"]
+
+
 def test_a_holding_claim_prints_its_forward_p() -> None:
     lead, luck = _seed_luck()
     ranked = _ranked({"bore-mlp": lead, "gp-homo": luck})

@@ -83,8 +83,11 @@ def claims_table(
     """A markdown table of claims: difference and relative difference with intervals.
 
     Both p-values are shown: the raw one-sided rank test's and the Holm-adjusted one the
-    verdict uses. A claim not shown where the seed counts cannot reach ``p < alpha``
-    says so.
+    verdict uses. Where the other method leads (:attr:`Claim.other_leads`: a reversed
+    verdict, or a claim not shown with a difference below 0), they are the reversed
+    test's (``p_reversed``, ``p_reversed_adjusted``) and the test column says so
+    (``paired, reversed: <behind> ahead``). A claim not shown where the seed counts
+    cannot reach ``p < alpha`` says so.
     """
     pct = f"{100 * level:g} %"
     header = [
@@ -108,6 +111,9 @@ def claims_table(
             verdict += f" (p < {alpha:g} is out of reach of {c.n_ahead} vs {c.n_behind} seeds)"
         test = "paired" if c.paired else "unpaired"
         p, p_adjusted = c.p, c.p_adjusted
+        if c.other_leads:
+            test += f", reversed: {c.behind} ahead"
+            p, p_adjusted = c.p_reversed, c.p_reversed_adjusted
         lines.append(
             f"| {c.system} | {c.ahead} ahead of {c.behind} | {c.metric} | "
             f"{c.n_ahead} vs {c.n_behind} | "
@@ -200,7 +206,10 @@ def report(
             f"lies above 0 and its Holm-adjusted p < {alpha:g}; reversed when it lies below 0 "
             f"and the opposite test's adjusted p < {alpha:g}; otherwise it is not shown by "
             "these seeds. The difference's interval resamples the seeds both methods hold "
-            "pair by pair (the same seeds for both), as the paired test pairs them.",
+            "pair by pair (the same seeds for both), as the paired test pairs them. Where "
+            "the other method leads (a reversed verdict, or a difference below 0), p and "
+            "Holm p are the reversed one-sided test's, and the test column names the "
+            "method ahead.",
             "",
             claims_table(claims, level, alpha),
         ]
