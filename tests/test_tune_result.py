@@ -147,3 +147,23 @@ def test_plot_returns_figure_3_and_writes_it_where_asked(tmp_path):
     assert figure.axes[0].get_title() == "pendulum"
     assert len(figure.axes[0].get_lines()) == len(METHODS)
     assert (tmp_path / "figure3.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(
+    ("kind", "panels", "lines"),
+    [("history", 2, 2), ("slice", 4, 0), ("parallel", 3, 0)],  # parallel: + its colour bar
+)
+def test_plot_draws_each_kind_over_the_search_space(tmp_path, kind, panels, lines):
+    result = make_result()
+    figure = result.plot(tmp_path / f"{kind}.png", kind=kind)
+    assert (tmp_path / f"{kind}.png").read_bytes()[:4] == b"\x89PNG"
+    assert len(figure.axes) == panels
+    assert len(figure.axes[0].get_lines()) == lines  # history: a best line per seed
+    if kind == "slice":
+        assert [ax.get_xlabel() for ax in figure.axes] == [d.name for d in result.task.space.dims]
+        low, high = result.task.temperature_range
+        assert figure.axes[0].get_xlim()[0] < low < high < figure.axes[0].get_xlim()[1]
+        # one point per finite evaluation of each method, in its own units
+        assert [len(c.get_offsets()) for c in figure.axes[0].collections] == [9, 10]
+    with pytest.raises(ValueError, match="kind must be one of figure3, history, slice"):
+        result.plot(kind="contour")

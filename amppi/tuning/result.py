@@ -4,7 +4,8 @@ A :class:`TuneResult` is kept on disk in a sweep's own files (:meth:`TuneResult.
 :meth:`TuneResult.load`, :mod:`amppi.tuning.storage`), so ``python -m experiments.report``
 and ``python -m experiments.stats`` read a saved folder as they read a sweep's. The best
 point and the tuned controller are :mod:`amppi.tuning.tuned`'s. :meth:`TuneResult.plot`
-imports matplotlib (:mod:`amppi.analysis.plots`) on use.
+(Figure 3, the history of g, slices, parallel coordinates) imports matplotlib
+(:mod:`amppi.analysis.plots`) on use.
 """
 
 from __future__ import annotations
@@ -27,12 +28,21 @@ from amppi.tuning.tuned import TunedController, TunedPoint, best_point
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["TuneResult", "TunedController", "TunedPoint", "best_point", "row_iterations"]
+__all__ = [
+    "PLOT_KINDS",
+    "TuneResult",
+    "TunedController",
+    "TunedPoint",
+    "best_point",
+    "row_iterations",
+]
 
 #: The files :meth:`TuneResult.save` writes into its folder (:mod:`amppi.tuning.storage`).
 RESULTS_FILE, MANIFEST_FILE = storage.RESULTS_FILE, storage.MANIFEST_FILE
 #: ``manifest.json``'s ``config.source`` for a saved :class:`TuneResult`.
 SOURCE = storage.SOURCE
+#: The figures :meth:`TuneResult.plot` draws (its ``kind``).
+PLOT_KINDS = ("figure3", "history", "slice", "parallel")
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,20 +208,59 @@ class TuneResult:
         ]
         return pandas.DataFrame(flat)
 
-    def plot(self, path: str | Path | None = None, against: str = "iteration") -> Figure:
-        """Figure 3 of this run: each method's mean over seeds of the averaged cumulative
-        reward, with its bootstrap band (:func:`amppi.analysis.plots.draw_figure3`).
+    def plot(
+        self,
+        path: str | Path | None = None,
+        against: str = "iteration",
+        *,
+        kind: str = "figure3",
+    ) -> Figure:
+        """A figure of this run (:mod:`amppi.analysis.plots`; matplotlib imported on use).
+
+        Kinds (:data:`PLOT_KINDS`), the last three as ``optuna.visualization``'s
+        ``plot_optimization_history``, ``plot_slice`` and ``plot_parallel_coordinate``:
+
+        - ``"figure3"``: each method's mean over seeds of the averaged cumulative reward,
+          with its bootstrap band (:func:`~amppi.analysis.plots.draw_figure3`).
+        - ``"history"``: one panel per method, g of every evaluation and each seed's best
+          so far (:func:`~amppi.analysis.plots.draw_history`).
+        - ``"slice"``: g against each dimension of the search space in its own units, one
+          panel per dimension, log axes where the dimension is log-scaled, x limits its
+          range (:func:`~amppi.analysis.plots.draw_slice`).
+        - ``"parallel"``: parallel coordinates of the evaluated points over the search
+          space's dimensions, coloured by g, one panel per method
+          (:func:`~amppi.analysis.plots.draw_parallel`).
 
         Args:
             path: where to write it as a PNG too (``None``: only returned).
-            against: the x axis, ``"iteration"`` or ``"evaluation"``.
+            against: the x axis of ``figure3`` and ``history``, ``"iteration"`` or
+                ``"evaluation"``.
+            kind: one of :data:`PLOT_KINDS`.
 
         Returns:
             The matplotlib ``Figure`` (a notebook shows it as the cell's value).
+
+        Raises:
+            ValueError: an unknown ``kind`` or ``against``; ``parallel`` where every
+                evaluation failed.
         """
+        check_choice("kind", kind, PLOT_KINDS)
         from amppi.analysis import plots
 
-        figure = plots.draw_figure3(self.rows(), against)
+        rows = self.rows()
+        if kind == "figure3":
+            figure = plots.draw_figure3(rows, against)
+        elif kind == "history":
+            figure = plots.draw_history(rows, against)
+        else:
+            dims = self.task.space.dims
+            space = {
+                "parameters": [d.name for d in dims],
+                "log": {d.name for d in dims if d.log},
+                "bounds": {d.name: (d.low, d.high) for d in dims},
+            }
+            draw = plots.draw_slice if kind == "slice" else plots.draw_parallel
+            figure = draw(rows, **space)
         if path is not None:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
             figure.savefig(path, dpi=120)

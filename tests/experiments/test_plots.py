@@ -197,3 +197,88 @@ def test_a_results_file_from_before_batch_index_reads_as_one_evaluation_per_iter
     read = result_rows.read_results(path)
     assert [r["batch_index"] for r in read] == [0] * ITERATIONS
     assert [r["g"] for r in read] == [r["g"] for r in rows]
+
+
+def _with_a_failure(rows):
+    """``rows`` with the first evaluation of bore-mlp's seed 1 failed (g NaN)."""
+    out = [dict(r) for r in rows]
+    first = next(r for r in out if (r["method"], r["seed"]) == ("bore-mlp", 1))
+    first["g"] = float("nan")
+    return out
+
+
+def test_history_has_a_panel_per_method_with_points_and_a_best_line_per_seed(tmp_path):
+    rows = _with_a_failure(make_rows())
+    fig = plots.draw_history(rows)
+    fig.savefig(tmp_path / "history.png")  # rendered by Agg (no pyplot)
+    assert (tmp_path / "history.png").read_bytes()[:4] == b"\x89PNG"
+    assert [ax.get_title() for ax in fig.axes] == ["random", "bore-mlp (1 failed)"]
+    for ax, failed in zip(fig.axes, (0, 1), strict=True):
+        assert len(ax.collections) == len(ax.get_lines()) == 3  # seeds
+        points = sum(len(c.get_offsets()) for c in ax.collections)
+        assert points == 3 * ITERATIONS - failed
+    # seed 0 of random: g rises by 1/2 each iteration, so the best so far is g itself
+    best = fig.axes[0].get_lines()[0]
+    np.testing.assert_array_equal(best.get_ydata(), [-10.0, -9.5, -9.0, -8.5])
+    # the failed first evaluation starts seed 1's line one iteration late
+    assert fig.axes[1].get_lines()[1].get_xdata().tolist() == [1, 2, 3]
+    with pytest.raises(ValueError, match="rows of one system expected"):
+        plots.draw_history(rows + make_rows(system="fetch_reach"))
+
+
+def test_slice_has_a_panel_per_parameter_log_where_asked_and_the_range_as_limits(tmp_path):
+    rows = _with_a_failure(make_rows())
+    bounds = {"temperature": (0.5, 8.0), "noise_std": (1.0, 3.0)}
+    fig = plots.draw_slice(rows, log={"temperature"}, bounds=bounds)
+    fig.savefig(tmp_path / "slice.png")
+    assert len(fig.axes) == 4  # temperature, noise_std, length_mean, length_std
+    assert [ax.get_xscale() for ax in fig.axes] == ["log", "linear", "linear", "linear"]
+    assert fig.axes[0].get_xlabel() == "temperature (log)"
+    low, high = fig.axes[0].get_xlim()
+    assert low < 0.5 and 8.0 < high < 10.0  # the range and a little margin
+    for ax in fig.axes:
+        assert [len(c.get_offsets()) for c in ax.collections] == [12, 11]  # per method
+    temperature = fig.axes[0].collections[0].get_offsets()[:, 0]
+    assert sorted(set(temperature.tolist())) == [1.0, 2.0, 3.0, 4.0]  # natural units
+    two = plots.draw_slice(rows, parameters=["noise_std", "temperature"])
+    assert [ax.get_xlabel() for ax in two.axes] == ["noise_std", "temperature"]
+    with pytest.raises(ValueError, match="parameters: unknown 'mass'.*temperature"):
+        plots.draw_slice(rows, parameters=["mass"])
+
+
+def test_five_parameters_wrap_into_two_rows_of_panels():
+    rows = [dict(r, psi={**r["psi"], "mass_mean": 2.0}) for r in make_rows()]
+    fig = plots.draw_slice(rows)
+    assert len(fig.axes) == 5
+    assert {ax.get_subplotspec().rowspan.start for ax in fig.axes} == {0, 1}
+
+
+def test_parallel_draws_one_polyline_per_finite_point_coloured_by_g(tmp_path):
+    import matplotlib
+    from matplotlib.colors import Normalize
+
+    rows = _with_a_failure(make_rows())
+    fig = plots.draw_parallel(rows, log={"temperature"}, bounds={"temperature": (1.0, 4.0)})
+    fig.savefig(tmp_path / "parallel.png")
+    assert len(fig.axes) == 3 and fig.axes[2].get_ylabel() == "g"  # two panels, a colour bar
+    assert [ax.get_title() for ax in fig.axes[:2]] == ["random", "bore-mlp (1 failed)"]
+    every_g = np.array([r["g"] for r in rows])
+    norm = Normalize(np.nanmin(every_g), np.nanmax(every_g))
+    for ax in fig.axes[:2]:
+        method = ax.get_title().split()[0]
+        g = np.sort([r["g"] for r in rows if r["method"] == method and np.isfinite(r["g"])])
+        lines = ax.collections[0]  # the polylines; the parameters' axes come after
+        segments = lines.get_segments()
+        assert len(segments) == g.size and all(s.shape == (4, 2) for s in segments)
+        # temperature 1..4 on a log axis over [1, 4]: 1 -> 0, 2 -> 1/2, 4 -> 1
+        first = sorted({round(float(s[0, 1]), 6) for s in segments})
+        assert first == [0.0, 0.5, round(np.log(3) / np.log(4), 6), 1.0]
+        # the data's own range where no bounds are given: noise_std is 2 everywhere
+        assert {float(s[1, 1]) for s in segments} == {0.5}
+        # best drawn last, in viridis at the shared scale
+        viridis = matplotlib.colormaps["viridis"]
+        np.testing.assert_allclose(lines.get_colors()[-1], viridis(norm(g[-1])))
+        np.testing.assert_allclose(lines.get_colors()[0], viridis(norm(g[0])))
+    failed = [dict(r, g=float("nan")) for r in rows]
+    with pytest.raises(ValueError, match="every evaluation failed"):
+        plots.draw_parallel(failed)
