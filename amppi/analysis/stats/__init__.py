@@ -10,7 +10,7 @@ One module per job:
   correction, and the bootstrap probability that one method is ahead of another.
 - :mod:`~amppi.analysis.stats.ranking`: per system, every method against the best.
 - :mod:`~amppi.analysis.stats.claims`: the paper's pairwise claims and their verdicts,
-  Holm-corrected per system.
+  Holm-corrected per system, and its "BO homo and hetero perform similarly" (two-sided).
 - :mod:`~amppi.analysis.stats.boundary`: how often each method asks at a bound of the
   search space.
 - :mod:`~amppi.analysis.stats.markdown`: the tables and the whole report.
@@ -36,12 +36,17 @@ from amppi.analysis.stats.claims import (
     PAPER_BORE,
     PAPER_GP,
     PAPER_LARGEST_GAP_SYSTEM,
+    PAPER_SIMILAR,
+    PAPER_SIMILAR_SYSTEM,
     Claim,
+    Similarity,
     adjust_family,
     claim,
     difference_interval,
     largest_gap,
     paper_claims,
+    similar,
+    similar_claims,
 )
 from amppi.analysis.stats.curves import (
     AGAINST,
@@ -51,7 +56,13 @@ from amppi.analysis.stats.curves import (
     end_points,
     seed_curves,
 )
-from amppi.analysis.stats.markdown import boundary_table, claims_table, markdown_table, report
+from amppi.analysis.stats.markdown import (
+    boundary_table,
+    claims_table,
+    markdown_table,
+    report,
+    similarity_table,
+)
 from amppi.analysis.stats.ranking import CellStats, Summary, compare, matched, rank_against_best
 from amppi.analysis.stats.significance import (
     DEFAULT_ALPHA,
@@ -71,10 +82,13 @@ __all__ = [
     "PAPER_BORE",
     "PAPER_GP",
     "PAPER_LARGEST_GAP_SYSTEM",
+    "PAPER_SIMILAR",
+    "PAPER_SIMILAR_SYSTEM",
     "BoundaryShare",
     "Cell",
     "CellStats",
     "Claim",
+    "Similarity",
     "Summary",
     "adjust_family",
     "areas",
@@ -104,4 +118,7 @@ __all__ = [
     "rank_test_p",
     "report",
     "seed_curves",
+    "similar",
+    "similar_claims",
+    "similarity_table",
 ]

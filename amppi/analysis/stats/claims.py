@@ -1,4 +1,5 @@
-"""The paper's section 5.4 claims, each tested as "``ahead`` is ahead of ``behind``"."""
+"""The paper's section 5.4 claims: "``ahead`` is ahead of ``behind``", and "these two perform
+similarly" (a two-sided test)."""
 
 from __future__ import annotations
 
@@ -22,12 +23,17 @@ __all__ = [
     "PAPER_BORE",
     "PAPER_GP",
     "PAPER_LARGEST_GAP_SYSTEM",
+    "PAPER_SIMILAR",
+    "PAPER_SIMILAR_SYSTEM",
     "Claim",
+    "Similarity",
     "adjust_family",
     "claim",
     "difference_interval",
     "largest_gap",
     "paper_claims",
+    "similar",
+    "similar_claims",
 ]
 
 #: The paper's BORE methods (section 5.4: ahead of GP-BO).
@@ -38,6 +44,11 @@ PAPER_GP = ("gp-homo", "gp-hetero")
 PAPER_BEHIND = ("tpe", "cmaes")
 #: The system where the paper reports BORE's largest gap over GP-BO.
 PAPER_LARGEST_GAP_SYSTEM = "panda_reach"
+#: "BO homo and BO hetero perform similarly" (section 5.4, on the pendulum): the paper's
+#: pair first, then the same pair of this project's MAP variants.
+PAPER_SIMILAR = (("gp-homo", "gp-hetero"), ("gp-homo-map", "gp-hetero-map"))
+#: The system the paper says it of.
+PAPER_SIMILAR_SYSTEM = "pendulum"
 
 
 @dataclass(frozen=True)
@@ -312,4 +323,142 @@ def largest_gap(
         else:
             verdict = "not shown"
         out.append((c.ahead, c.behind, c.metric, verdict))
+    return out
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """ "``first`` and ``second`` perform similarly on ``system``", tested two-sided on one metric.
+
+    A rank test cannot show that two methods are alike; it can show that they differ.
+    The claim is contradicted (``"differ: <method> ahead"``) when the two-sided p after
+    Holm's correction is below ``alpha`` and the difference's interval excludes 0, and
+    otherwise stands as ``"no difference shown"`` (consistent with the claim, not proof
+    of it: read the interval's width).
+
+    Attributes:
+        difference, low, high: mean(first) - mean(second) (for regrets the other way
+            round, so positive means ``first`` is ahead) with its interval, paired where
+            the seeds are (:func:`difference_interval`).
+        paired: Wilcoxon signed-rank over the seeds both hold, or Mann-Whitney U.
+        p: the two-sided rank-test p; ``p_adjusted`` after Holm over the claim's family
+            (:func:`similar_claims`).
+    """
+
+    system: str
+    first: str
+    second: str
+    metric: str
+    n_first: int
+    n_second: int
+    difference: float
+    low: float
+    high: float
+    paired: bool
+    p: float
+    p_adjusted: float
+    verdict: str
+
+
+def _similar_verdict(s: Similarity, p: float, alpha: float) -> str:
+    if p < alpha and (s.low > 0 or s.high < 0):
+        return f"differ: {s.first if s.difference > 0 else s.second} ahead"
+    return "no difference shown"
+
+
+def similar(
+    stats: dict[str, list[CellStats]],
+    system: str,
+    first: str,
+    second: str,
+    metric: str = "end",
+    higher_is_better: bool = True,
+    alpha: float = DEFAULT_ALPHA,
+    level: float = DEFAULT_LEVEL,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+) -> Similarity:
+    """Test "``first`` and ``second`` perform similarly on ``system``" on ``metric``, alone.
+
+    Args:
+        stats: :func:`rank_against_best`'s output.
+        system, first, second: names as in the results.
+        metric: ``"end"`` or ``"auc"``.
+        higher_is_better: rewards (True) or regrets (False).
+        alpha: the test's level for the verdict.
+        level, resamples, seed: the difference's interval (:func:`difference_interval`),
+            its generator seeded by ``(seed, system, first, second, metric)``.
+
+    Raises:
+        KeyError: ``system``, ``first`` or ``second`` is not in ``stats``.
+        ValueError: ``metric`` is neither ``"end"`` nor ``"auc"``.
+    """
+    if metric not in ("end", "auc"):
+        raise ValueError(f"metric must be 'end' or 'auc', got {metric!r}")
+    by_method = {s.method: getattr(s, metric) for s in stats[system]}
+    a, b = by_method[first], by_method[second]
+    rng = cell_rng(seed, system, first, second, metric, "paired")
+    _, (difference, low, high), _ = difference_interval(
+        a, b, rng, higher_is_better, resamples, level
+    )
+    p, paired = compare(a, b, higher_is_better, two_sided=True)
+    out = Similarity(
+        system=system,
+        first=first,
+        second=second,
+        metric=metric,
+        n_first=a.n,
+        n_second=b.n,
+        difference=difference,
+        low=low,
+        high=high,
+        paired=paired,
+        p=p,
+        p_adjusted=p,
+        verdict="",
+    )
+    return replace(out, verdict=_similar_verdict(out, p, alpha))
+
+
+def similar_claims(
+    stats: dict[str, list[CellStats]],
+    pairs: Sequence[tuple[str, str]] = PAPER_SIMILAR,
+    metrics: Sequence[str] = ("end", "auc"),
+    alpha: float = DEFAULT_ALPHA,
+    level: float = DEFAULT_LEVEL,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+) -> list[Similarity]:
+    """ "BO homo and BO hetero perform similarly", on every system holding both of a pair.
+
+    The paper says it of the pendulum (:data:`PAPER_SIMILAR_SYSTEM`); it is tested
+    wherever both methods ran. Each (system, pair) is one claim read on every metric:
+    one family, Holm-corrected over its metrics (two with end and AUC); the verdicts use
+    the adjusted p. Pairs are in ``pairs``' order (the paper's first), then by metric.
+    """
+    out = []
+    for system, rows in stats.items():
+        present = {s.method for s in rows}
+        for first, second in pairs:
+            if not {first, second} <= present:
+                continue
+            family = [
+                similar(
+                    stats,
+                    system,
+                    first,
+                    second,
+                    m,
+                    alpha=alpha,
+                    level=level,
+                    resamples=resamples,
+                    seed=seed,
+                )
+                for m in metrics
+            ]
+            adjusted = holm_adjust(np.array([c.p for c in family]))
+            out.extend(
+                replace(c, p_adjusted=float(pa), verdict=_similar_verdict(c, float(pa), alpha))
+                for c, pa in zip(family, adjusted, strict=True)
+            )
     return out

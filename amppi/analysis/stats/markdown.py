@@ -9,15 +9,19 @@ from amppi.analysis.stats.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES
 from amppi.analysis.stats.boundary import DEFAULT_TOLERANCE, BoundaryShare, boundary_shares
 from amppi.analysis.stats.claims import (
     PAPER_LARGEST_GAP_SYSTEM,
+    PAPER_SIMILAR,
+    PAPER_SIMILAR_SYSTEM,
     Claim,
+    Similarity,
     largest_gap,
     paper_claims,
+    similar_claims,
 )
 from amppi.analysis.stats.curves import seed_curves
 from amppi.analysis.stats.ranking import CellStats, Summary, rank_against_best
 from amppi.analysis.stats.significance import DEFAULT_ALPHA, min_attainable_p
 
-__all__ = ["boundary_table", "claims_table", "markdown_table", "report"]
+__all__ = ["boundary_table", "claims_table", "markdown_table", "report", "similarity_table"]
 
 
 def _fmt(x: float) -> str:
@@ -124,6 +128,52 @@ def claims_table(
     return "\n".join(lines)
 
 
+def similarity_table(
+    rows: Sequence[Similarity], level: float = DEFAULT_LEVEL, alpha: float = DEFAULT_ALPHA
+) -> str:
+    """A markdown table of "these two perform similarly" claims, tested two-sided.
+
+    The claim column names the pair and whose claim it is: the paper's
+    (:data:`~amppi.analysis.stats.claims.PAPER_SIMILAR`'s first pair on
+    :data:`~amppi.analysis.stats.claims.PAPER_SIMILAR_SYSTEM`), the paper's pair on
+    another system, or this project's variants. Columns: the difference first - second
+    with its interval, the test, the raw two-sided p, the Holm-adjusted one the verdict
+    uses, and the verdict (a claim not contradicted where the seeds cannot reach
+    ``p < alpha`` says so).
+    """
+    pct = f"{100 * level:g} %"
+    header = [
+        "system",
+        "claim",
+        "metric",
+        "seeds",
+        f"difference first - second [{pct} CI]",
+        "test",
+        "two-sided p",
+        "Holm p",
+        "verdict",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for c in rows:
+        if (c.first, c.second) == PAPER_SIMILAR[0]:
+            whose = "the paper's" if c.system == PAPER_SIMILAR_SYSTEM else "the paper's pair"
+        else:
+            whose = "variants"
+        verdict = c.verdict
+        n = min(c.n_first, c.n_second) if c.paired else c.n_first
+        floor = min_attainable_p(n, c.n_second, paired=c.paired, two_sided=True)
+        if verdict == "no difference shown" and floor >= alpha:
+            verdict += f" (p < {alpha:g} is out of reach of {c.n_first} vs {c.n_second} seeds)"
+        lines.append(
+            f"| {c.system} | {c.first} and {c.second} perform similarly ({whose}) | "
+            f"{c.metric} | {c.n_first} vs {c.n_second} | "
+            f"{_fmt(c.difference)} [{_fmt(c.low)}, {_fmt(c.high)}] | "
+            f"{'paired' if c.paired else 'unpaired'}, two-sided | "
+            f"{_fmt_p(c.p)} | {_fmt_p(c.p_adjusted)} | {verdict} |"
+        )
+    return "\n".join(lines)
+
+
 def boundary_table(shares: Sequence[BoundaryShare]) -> str:
     """Markdown tables of :func:`~amppi.analysis.stats.boundary.boundary_shares`, one per system.
 
@@ -168,6 +218,7 @@ def report(
     claims = paper_claims(stats, alpha=alpha, level=level, resamples=resamples, seed=seed)
     batches = sorted({c.batch for c in cells.values()} - {1})
     gaps = largest_gap(claims)
+    similarities = similar_claims(stats, alpha=alpha, level=level, resamples=resamples, seed=seed)
     seed_counts = sorted({s.end.n for rows_ in stats.values() for s in rows_})
     floors = ", ".join(f"{n} seeds: {min_attainable_p(n, n, paired=True):.2g}" for n in seed_counts)
     lines = [
@@ -212,6 +263,21 @@ def report(
             "method ahead.",
             "",
             claims_table(claims, level, alpha),
+        ]
+    if similarities:  # needs both methods of a PAPER_SIMILAR pair
+        lines += [
+            "",
+            '## "BO homo and BO hetero perform similarly"',
+            "",
+            f"The paper says it of the {PAPER_SIMILAR_SYSTEM} (section 5.4); tested wherever "
+            "both ran, and for this project's MAP variants. Two-sided paired Wilcoxon "
+            "signed-rank over the seeds both hold; each pair on one system is one claim, "
+            "its end point and AUC one Holm family. The claim is contradicted (differ) "
+            f"when the Holm-adjusted p < {alpha:g} and the paired difference's interval "
+            "excludes 0; otherwise no difference is shown, which does not show them alike "
+            "(read the interval).",
+            "",
+            similarity_table(similarities, level, alpha),
         ]
     if gaps:  # needs PAPER_LARGEST_GAP_SYSTEM and another system with both sides
         lines += [
