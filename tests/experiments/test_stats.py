@@ -302,6 +302,22 @@ def test_the_command_line_writes_the_table_and_the_claims(tmp_path) -> None:
     assert "| pendulum | bore-mlp ahead of gp-homo | end | 3 vs 3 |" in text
     assert "## The paper's section 5.4 claims" in text
     assert "largest gap" not in text  # one system: nothing to compare the Panda's gap with
+    assert "## Final choices" not in text  # the folder has no final_choice.csv
+
+    with (run / "final_choice.csv").open("w", newline="") as f:
+        f.write("system,choice,method,seed,x,g_observed,g_fresh,g_fresh_std,episodes\n")
+        for method, g in (("bore-mlp", -200.0), ("gp-homo", -210.0), ("tpe", -300.0)):
+            for seed in range(3):
+                f.write(f"pendulum,best_observed,{method},{seed},[0.5],{g},{g - seed},1.0,10\n")
+    stats_command.main([str(run), "--out", str(out), "--resamples", "200"])
+    text = out.read_text()
+    assert "final_choice.csv` (9 rows, sha256 " in text
+    section = text[text.index("## Final choices") :]
+    assert "| pendulum | best_observed | **bore-mlp** (best) | 3 |" in section
+    assert "| gp-homo | 3 | -211.0 | 10.0 [10.0, 10.0] | 0.12 | 0.25 | not shown |" in section
+    assert "| tpe | 3 | -301.0 | 100.0 [100.0, 100.0] | 0.12 | 0.25 | not shown |" in section
+    rows, (name,) = stats_command.read_final_choices([run], [(run, frozenset({"tpe"}))])
+    assert {r["method"] for r in rows} == {"bore-mlp", "gp-homo"} and "without tpe)" in name
     with pytest.raises(SystemExit, match="error: .*results.csv"):
         stats_command.main([str(tmp_path / "missing"), "--out", str(out)])
 

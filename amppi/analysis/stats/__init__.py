@@ -13,6 +13,8 @@ One module per job:
   Holm-corrected per system, and its "BO homo and hetero perform similarly" (two-sided).
 - :mod:`~amppi.analysis.stats.boundary`: how often each method asks at a bound of the
   search space.
+- :mod:`~amppi.analysis.stats.final_choices`: the re-evaluated final choices, the best
+  against each other method, Holm-corrected per system and choice.
 - :mod:`~amppi.analysis.stats.markdown`: the tables and the whole report.
 
 The command line over sweep folders is ``python -m experiments.stats``.
@@ -56,6 +58,11 @@ from amppi.analysis.stats.curves import (
     end_points,
     seed_curves,
 )
+from amppi.analysis.stats.final_choices import (
+    ChoiceComparison,
+    final_choice_comparisons,
+    final_choice_table,
+)
 from amppi.analysis.stats.markdown import (
     boundary_table,
     claims_table,
@@ -87,6 +94,7 @@ __all__ = [
     "BoundaryShare",
     "Cell",
     "CellStats",
+    "ChoiceComparison",
     "Claim",
     "Similarity",
     "Summary",
@@ -103,6 +111,8 @@ __all__ = [
     "compare",
     "difference_interval",
     "end_points",
+    "final_choice_comparisons",
+    "final_choice_table",
     "holm_adjust",
     "largest_gap",
     "markdown_table",

@@ -18,6 +18,7 @@ from amppi.analysis.stats.claims import (
     similar_claims,
 )
 from amppi.analysis.stats.curves import seed_curves
+from amppi.analysis.stats.final_choices import final_choice_comparisons, final_choice_table
 from amppi.analysis.stats.ranking import CellStats, Summary, rank_against_best
 from amppi.analysis.stats.significance import DEFAULT_ALPHA, min_attainable_p
 
@@ -205,13 +206,18 @@ def report(
     level: float = DEFAULT_LEVEL,
     alpha: float = DEFAULT_ALPHA,
     first_ask: int | None = None,
+    final_choices: Sequence[dict] = (),
+    final_sources: Sequence[str] = (),
 ) -> str:
     """The whole markdown report: the rank table, the claims and what they rest on.
 
-    The claims and the largest-gap sections appear only where the rows hold what they
-    compare (a one-system run has neither). ``first_ask``: the initial design's size
-    (the manifest's ``num_initial``), for the boundary section; ``None`` leaves that
-    section out.
+    The claims, similarity and largest-gap sections appear only where the rows hold
+    what they compare (a one-system run has none). ``first_ask``: the initial design's
+    size (the manifest's ``num_initial``), for the boundary section; ``None`` leaves that
+    section out. ``final_choices``: ``final_choice.csv`` rows (named by
+    ``final_sources``), for the final-choice section
+    (:func:`~amppi.analysis.stats.final_choices.final_choice_comparisons`); empty leaves
+    it out.
     """
     cells = seed_curves(rows)
     stats = rank_against_best(cells, resamples=resamples, seed=seed, level=level)
@@ -303,5 +309,24 @@ def report(
             "for a reason that says little about its model.",
             "",
             boundary_table(boundary_shares(rows, first_ask)),
+        ]
+    if final_choices:
+        lines += [
+            "",
+            "## Final choices",
+            "",
+            *(f"- source: {s}" for s in final_sources),
+            "",
+            "Each method's chosen point per seed re-evaluated on fresh episodes "
+            "(`experiments.final_choice`). Per system and choice, the method with the best "
+            "mean is the best; each other method is tested as behind it by a one-sided "
+            "paired Wilcoxon signed-rank test over the seeds both hold, with the paired "
+            "bootstrap interval of best - method; the comparisons of one system and choice "
+            f"are one Holm family. Behind the best: Holm p < {alpha:g} and the interval "
+            "above 0.",
+            "",
+            final_choice_table(
+                final_choice_comparisons(final_choices, resamples, seed, level, alpha), level
+            ),
         ]
     return "\n".join(lines) + "\n"
