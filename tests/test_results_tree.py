@@ -6,6 +6,11 @@ A run folder is one holding ``results.csv`` or ``cells/``. Each must have a
 and ``checkpoints/`` but no ``results.csv`` is a sweep still running (its manifest is written
 at the end) and is left out until it finishes.
 
+Every ``stats.md`` that tests the paper's claims comes from the current ``experiments.stats``:
+its claims section says the difference's interval is a paired bootstrap, and every claim row
+where the other method leads prints the reversed test (its test column names the method
+ahead).
+
 Paths in REPORT.md are the backquoted names that start with ``paper/``, ``panda_wide/`` or
 ``results/`` (relative to ``results/``); globs (``*``) and ``commit:path`` references (kept
 by git, not the tree) are not checked. Standard library only: no JAX, well under a second.
@@ -77,6 +82,45 @@ def provenance_problem(folder: Path) -> str | None:
             return None
         return "README.md lacks a '- Code: `<commit or sha256>`' or a '- Device:' line"
     return "neither a manifest.json with code and device nor a README.md"
+
+
+_PAIRED_NOTE = "resamples the seeds both methods hold pair by pair"
+
+
+def stats_problem(text: str) -> str | None:
+    """Why a ``stats.md`` text predates the paired intervals and reversed p, or None."""
+    if "## The paper's section 5.4 claims" not in text:
+        return None
+    if _PAIRED_NOTE not in text:
+        return "its claims section does not say the intervals are paired"
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.split("|")[1:-1]]
+        if len(cells) != 10 or " ahead of " not in cells[1]:
+            continue
+        difference = cells[4].split(" ")[0]
+        if difference.startswith("-") and "reversed:" not in cells[6]:
+            return f"a claim where the other method leads prints the forward p: {line}"
+    return None
+
+
+def test_every_stats_md_has_paired_intervals_and_reversed_p():
+    found = sorted(RESULTS.rglob("stats.md"))
+    assert found, "no stats.md under results/"
+    problems = {str(f.relative_to(RESULTS)): stats_problem(f.read_text()) for f in found}
+    assert {k: v for k, v in problems.items() if v} == {}
+
+
+def test_a_stale_stats_md_is_caught():
+    header = "## The paper's section 5.4 claims\n\n"
+    row = (
+        "| p | a ahead of b | end | 10 vs 10 | -5.0 [-9.0, -1.0] | -1% [-2%, 0%] "
+        "| paired | 1 | 1 | not shown |"
+    )
+    assert stats_problem("# no claims\n") is None
+    assert "paired" in stats_problem(header + row)
+    assert "forward p" in stats_problem(header + _PAIRED_NOTE + "\n" + row)
+    fixed = row.replace("| paired |", "| paired, reversed: b ahead |")
+    assert stats_problem(header + _PAIRED_NOTE + "\n" + fixed) is None
 
 
 def test_report_names_only_folders_that_exist():
