@@ -245,3 +245,65 @@ def test_tune_host_asks_what_tune_asks_and_takes_a_python_g():
         )
     with pytest.raises(ValueError, match="num_initial=5 points takes 5 iterations"):
         amppi.tune_host(evaluate, "pendulum", "random", iterations=2)
+
+
+class _Stop(Exception):
+    """What the test's callback raises to stop a run, as Ctrl-C would."""
+
+
+def test_a_run_into_out_stops_resumes_and_returns_the_uninterrupted_history(tmp_path):
+    from amppi.outer_loop import checkpoint
+    from amppi.tuning import storage
+
+    run = dict(
+        system="pendulum",
+        methods=["random", "bore-mlp"],
+        iterations=4,
+        seeds=2,
+        num_initial=1,
+        options={"bore-mlp": SMALL_BORE},
+        num_samples=4,
+        horizon=3,
+        episode_length=5,
+        num_episodes=2,
+        progress=False,
+    )
+    whole = amppi.tune(**run)  # one chunk, no folder
+    out = tmp_path / "run"
+    seen = []
+
+    def stop_at_2(iteration, g):
+        seen.append((iteration, g.shape))
+        if iteration == 2:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        amppi.tune(**run, chunk_iterations=1, out=out, callback=stop_at_2)
+    assert seen == [(1, (2, 2, 1)), (2, (2, 2, 2))]  # after the design, then each chunk
+    assert checkpoint.read_manifest(out / storage.CHECKPOINT_FILE)["iteration"] == 2
+
+    seen.clear()
+    resumed = amppi.tune(**run, chunk_iterations=1, out=out, callback=lambda *a: seen.append(a))
+    assert [t for t, _ in seen] == [3, 4]
+    np.testing.assert_array_equal(seen[-1][1], whole.history.g)  # the values so far
+    for field, values in whole.history._asdict().items():
+        np.testing.assert_array_equal(getattr(resumed.history, field), values)
+    assert {m: resumed.best[m].g for m in run["methods"]} == {
+        m: whole.best[m].g for m in run["methods"]
+    }
+    assert amppi.tuning.TuneResult.load(out).best["bore-mlp"].g == whole.best["bore-mlp"].g
+
+    seen.clear()  # complete: the same result again, nothing computed
+    again = amppi.tune(**run, out=out, callback=lambda *a: seen.append(a))
+    assert seen == [] and np.array_equal(again.history.x, whole.history.x)
+
+    with pytest.raises(checkpoint.CheckpointError, match=r"evaluation.num_episodes: 2 there, 1"):
+        amppi.tune(**{**run, "num_episodes": 1}, out=out)
+    with pytest.raises(checkpoint.CheckpointError, match=r"methods.bore-mlp.options.epochs: 5"):
+        amppi.tune(**{**run, "options": {"bore-mlp": {**SMALL_BORE, "epochs": 6}}}, out=out)
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ValueError, match=r"out='.*file' is a file; out names the run's folder"):
+        amppi.tune(**run, out=tmp_path / "file")
+    whole.save(tmp_path / "saved")
+    with pytest.raises(checkpoint.CheckpointError, match=r"results of another run"):
+        amppi.tune(**run, out=tmp_path / "saved")

@@ -2,18 +2,24 @@
 
 The run is the sweep's (:meth:`amppi.outer_loop.builder.RunPlan.chunked_run`): the
 methods in lock-step, the seeds vmapped, the same method ids and seed keys as the sweep,
-so the same settings give the same history. Nothing recompiles when only the search
-ranges or the true theta change: they are traced (a copy of the task whose search space
-decodes with the :class:`~amppi.spaces.Bounds` pytree passed as an argument), and the
-compiled executables are cached per static part (the env's functions, action bounds,
-sizes, methods and options). A user's ``Env`` is cached by its functions' identity.
+so the same settings give the same history. Given ``out``, it checkpoints after every
+chunk as the sweep does (:mod:`amppi.outer_loop.checkpoint`) and a later call with the
+same settings goes on from there (:mod:`amppi.tuning.storage`).
+
+Nothing recompiles when only the search ranges or the true theta change: they are traced
+(a copy of the task whose search space decodes with the :class:`~amppi.spaces.Bounds`
+pytree passed as an argument), and the compiled executables are cached per static part
+(the env's functions, action bounds, sizes, methods and options). A user's ``Env`` is
+cached by its functions' identity.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -23,8 +29,10 @@ from jaxtyping import Array
 
 from amppi.checks import check_int
 from amppi.envs.base import Env, Task
-from amppi.outer_loop import ChunkedRun, EvalConfig, RunResult
+from amppi.outer_loop import ChunkedRun, EvalConfig, RunResult, checkpoint
 from amppi.outer_loop.builder import RunPlan
+from amppi.records import lock, provenance
+from amppi.tuning import storage
 from amppi.tuning.common import Method, make_plan, make_result, seeds_tuple
 from amppi.tuning.progress import Progress, run_label
 from amppi.tuning.result import TuneResult
@@ -102,6 +110,8 @@ def tune(
     chunk_iterations: int | None = None,
     batch: int = 1,
     progress: bool = True,
+    out: str | Path | None = None,
+    callback: Callable[[int, np.ndarray], None] | None = None,
     **task_fields: Any,
 ) -> TuneResult:
     """Tune MPPI's phi = (temperature, noise std) and psi = Gamma(mean, std) of theta.
@@ -147,6 +157,22 @@ def tune(
             iteration). ``1``: Algorithm 3, one candidate per iteration.
         progress: report on stderr (:class:`~amppi.tuning.progress.Progress`): a line
             while compiling, a bar of iterations with the best g, one final line.
+        out: a folder for a run that continues: after the initial design and after
+            every chunk the run's carry and history are written to
+            ``out/checkpoint.npz`` (atomically, the sweep's format,
+            :mod:`amppi.outer_loop.checkpoint`), and at the end the result
+            (:meth:`TuneResult.save`: ``results.csv``, ``manifest.json``). A later call
+            with the same settings and ``out`` goes on from the last chunk written and
+            returns the history an uninterrupted call returns, bit for bit; once the run
+            is complete, it returns that result without computing (as Optuna's
+            ``load_if_exists``). Settings are everything but ``chunk_iterations``,
+            ``progress`` and ``callback`` (:func:`amppi.tuning.storage.settings_record`);
+            the folder is locked for the call (:func:`amppi.records.lock.hold`).
+        callback: ``callback(iteration, g)`` from Python after the initial design and
+            after every chunk (with ``chunk_iterations=1``, every iteration):
+            ``iteration`` the iterations done, ``g`` ``(methods, seeds, evaluations)``
+            every value so far (NaN: failed). An exception it raises stops the run; with
+            ``out``, the chunk it saw is already saved, so a later call goes on from it.
         **task_fields: :class:`~amppi.envs.Task` fields (see :func:`as_task`).
 
     Returns:
@@ -158,8 +184,12 @@ def tune(
     Raises:
         ValueError: naming the field, for a search range with low above high, a theta
             of the wrong length, an ``Env`` whose ``step`` changes the state's shape,
-            an unknown method or option, sizes out of range, or an initial design
-            longer than the run.
+            an unknown method or option, sizes out of range, an initial design
+            longer than the run, or an ``out`` that is a file.
+        amppi.outer_loop.checkpoint.CheckpointError: ``out`` holds a checkpoint made
+            under other settings or by other amppi code (every difference named), an
+            unreadable one, or another run's results without a checkpoint.
+        amppi.records.lock.FolderLocked: another live process writes into ``out``.
 
     Example (compiles the run once: about a minute on 2 CPU cores)::
 
@@ -173,6 +203,12 @@ def tune(
         result.history.g.shape  # (2, 2, 10): (methods, seeds, iterations)
         result.best["bore-mlp"].psi["length_mean"]  # the tuned Gamma mean of l
         tuned = result.controller()  # the best method's MPPI (TunedController)
+
+    A run that continues (stop it, with Ctrl-C or a ``callback`` that raises, and call
+    again)::
+
+        result = amppi.tune("pendulum", "bore-mlp", iterations=50, chunk_iterations=5,
+                            out="runs/pendulum")
 
     Your own system: pass an :class:`~amppi.envs.Env` with its ``action_low``,
     ``action_high``, ``true_theta`` and ranges (``examples/README.md``,
@@ -194,31 +230,80 @@ def tune(
     compiled = _compiled(_RunSpec(task=_static_part(task), plan=plan, config=config))
     values = _values(task)
     keys = jnp.stack([jax.random.key(s) for s in seed_list])
-    remaining = iterations - plan.design_size
-    step = remaining if chunk_iterations is None else chunk_iterations
-    chunk_sizes = [step] * (remaining // step) + [remaining % step] if remaining else []
-    chunk_sizes = [n for n in chunk_sizes if n > 0]
+    folder = None if out is None else storage.run_folder(out)
+    record = storage.settings_record(task, plan, config, seed_list)
 
     label = "tune " + run_label(task.name, len(plan.methods), len(seed_list), batch)
     compiled.progress = progress = Progress(iterations, label, progress)
+    held = contextlib.nullcontext() if folder is None else lock.hold(folder)
     try:
-        with progress.compiling():
+        with held:
+            carry, parts = _run(compiled, values, keys, folder, record, chunk_iterations, callback)
+    finally:
+        progress.close()
+        compiled.progress = None
+    result = make_result(task, plan, seed_list, config, _history(parts), progress)
+    if folder is not None:
+        result.save(folder)
+    return result
+
+
+def _history(parts: Sequence[RunResult]) -> RunResult:
+    """Chunks' ``(seeds, methods, rows, ...)`` joined, as ``(methods, seeds, rows, ...)``."""
+    return RunResult(
+        *(np.swapaxes(np.concatenate(leaves, axis=2), 0, 1) for leaves in zip(*parts, strict=True))
+    )
+
+
+def _chunk_sizes(remaining: int, chunk_iterations: int | None) -> list[int]:
+    """The chunks of ``remaining`` iterations: ``chunk_iterations`` each, the rest last."""
+    if remaining <= 0:
+        return []
+    step = remaining if chunk_iterations is None else chunk_iterations
+    return [step] * (remaining // step) + ([remaining % step] if remaining % step else [])
+
+
+def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
+    """The run from its start or ``folder``'s checkpoint: ``(carry, parts)``, the
+    history's chunks ``(seeds, methods, rows, ...)``, checkpointed after each with a
+    ``folder``, ``callback`` told after each."""
+    plan, progress = compiled.spec.plan, compiled.progress
+    path = None if folder is None else folder / storage.CHECKPOINT_FILE
+    manifest = None if folder is None else storage.resumable(folder, record)
+    stamp = {"settings": record, "code": provenance.code_record(), "iterations": plan.iterations}
+
+    def finished(carry, parts: list, done: int) -> None:
+        if path is not None:
+            history = RunResult(*(np.concatenate(p, axis=2) for p in zip(*parts, strict=True)))
+            elapsed = progress.finished[:done].copy()
+            checkpoint.save(path, carry, history, elapsed, stamp | {"iteration": done})
+        if callback is not None and done > 0:
+            g = np.swapaxes(np.concatenate([p.g for p in parts], axis=2), 0, 1)
+            callback(done, g)
+
+    if manifest is None:
+        with progress.compiling("the initial design"):
             init = compiled.executable("init", None, values, keys)
         progress.run_clock()
         carry, design_history = init(values, keys)
         parts = [jax.device_get(design_history)]
-        progress(np.arange(plan.design_size), parts[0].g)
-        with progress.compiling():
-            advances = {n: compiled.executable("advance", n, values, carry) for n in chunk_sizes}
-        progress.start()
-        for n in chunk_sizes:
-            carry, chunk = advances[n](values, carry)
-            parts.append(jax.device_get(chunk))
-    finally:
-        progress.close()
-        compiled.progress = None
-    # (seeds, methods, iterations, ...) -> (methods, seeds, iterations, ...)
-    history = RunResult(
-        *(np.swapaxes(np.concatenate(leaves, axis=2), 0, 1) for leaves in zip(*parts, strict=True))
-    )
-    return make_result(task, plan, seed_list, config, history, progress)
+        done = plan.design_size
+        progress(np.arange(done), parts[0].g)
+        finished(carry, parts, done)
+    else:
+        template, _ = jax.eval_shape(compiled.init, values, keys)
+        carry, history, elapsed, _ = checkpoint.load(path, template)
+        parts, done = [history], len(elapsed)
+        progress.resume(elapsed)
+    sizes = _chunk_sizes(plan.iterations - done, chunk_iterations)
+    if sizes:
+        what = f"chunks of {' and '.join(map(str, sorted(set(sizes))))} iterations"
+        with progress.compiling(what):
+            advances = {n: compiled.executable("advance", n, values, carry) for n in sizes}
+    progress.start()
+    for n in sizes:
+        carry, chunk = advances[n](values, carry)
+        parts.append(jax.device_get(chunk))
+        done += n
+        finished(carry, parts, done)
+    return carry, parts

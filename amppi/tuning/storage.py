@@ -1,9 +1,14 @@
-"""A :class:`~amppi.tuning.TuneResult` on disk, in a sweep's own files.
+"""A :class:`~amppi.tuning.TuneResult` on disk, in a sweep's own files, and the checkpoint
+of a run that continues (``amppi.tune(..., out=folder)``).
 
 ``results.csv`` in :data:`amppi.records.rows.COLUMNS` and ``manifest.json``
 (:func:`amppi.records.manifest.run_manifest`, ``config.source`` :data:`SOURCE`, and the
 task's ranges and sizes), so ``python -m experiments.report`` and ``python -m
 experiments.stats`` read a saved folder as they read a sweep's.
+
+A run given ``out`` also keeps ``checkpoint.npz`` there (:data:`CHECKPOINT_FILE`,
+:mod:`amppi.outer_loop.checkpoint`'s format, the sweep's), with its settings record
+(:func:`settings_record`); :func:`resumable` says whether a call may go on from it.
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from amppi.envs.base import Task
-from amppi.outer_loop import EvalConfig, RunResult, row_iterations
+from amppi.outer_loop import EvalConfig, RunResult, checkpoint, row_iterations
+from amppi.outer_loop.builder import RunPlan
 from amppi.records import provenance
 from amppi.records.atomic import write_atomic
 from amppi.records.manifest import run_manifest, write_manifest
@@ -28,7 +34,17 @@ from amppi.tuning.tuned import best_point
 #: The result class :func:`load` builds (:class:`~amppi.tuning.TuneResult`).
 Result = TypeVar("Result")
 
-__all__ = ["MANIFEST_FILE", "RESULTS_FILE", "SOURCE", "load", "save"]
+__all__ = [
+    "CHECKPOINT_FILE",
+    "MANIFEST_FILE",
+    "RESULTS_FILE",
+    "SOURCE",
+    "load",
+    "resumable",
+    "run_folder",
+    "save",
+    "settings_record",
+]
 
 #: The rows file :func:`save` writes into its folder.
 RESULTS_FILE = "results.csv"
@@ -36,6 +52,8 @@ RESULTS_FILE = "results.csv"
 MANIFEST_FILE = "manifest.json"
 #: ``manifest.json``'s ``config.source`` for a saved :class:`~amppi.tuning.TuneResult`.
 SOURCE = "amppi.tune"
+#: The checkpoint a run given ``out`` keeps in that folder after every chunk.
+CHECKPOINT_FILE = "checkpoint.npz"
 
 
 def save(result: Any, folder: str | Path) -> Path:
@@ -149,3 +167,73 @@ def load(cls: type[Result], folder: str | Path, task: Task | None = None) -> Res
         batch=batch,
         design_size=design,
     )
+
+
+def settings_record(task: Task, plan: RunPlan, config: EvalConfig, seeds: tuple[int, ...]) -> dict:
+    """All that shapes a compiled run's numbers, as JSON types (compared on resume).
+
+    The task's fields (ranges, true theta, sizes; a user's ``Env`` by its functions'
+    qualified names), the evaluation sizes, the iterations, the initial design, the
+    batch, each method's random stream, factory and options, and the seeds. Chunking,
+    progress and callbacks change no number and are not part of it.
+    """
+    fields = {f.name: getattr(task, f.name) for f in dataclasses.fields(task)}
+    return provenance.jsonable(
+        {
+            "system": fields,
+            "evaluation": dataclasses.asdict(config),
+            "iterations": plan.iterations,
+            "batch": plan.batch,
+            "initial_design": {"num_initial": plan.num_initial, "kind": plan.initial_design},
+            "methods": {
+                m.name: {"id": m.stream, "factory": m.factory, "options": dict(m.options)}
+                for m in plan.methods
+            },
+            "seeds": list(seeds),
+        }
+    )
+
+
+def run_folder(out: str | Path) -> Path:
+    """``out`` as a run's folder: a folder, or a path where none exists yet.
+
+    Raises:
+        ValueError: ``out`` is an existing file, not a folder.
+    """
+    folder = Path(out)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"out={str(out)!r} is a file; out names the run's folder")
+    return folder
+
+
+def resumable(folder: Path, record: dict) -> dict | None:
+    """The manifest of ``folder``'s checkpoint if a run of settings ``record``
+    (:func:`settings_record`) may go on from it; ``None`` where there is none to go on from.
+
+    Raises:
+        amppi.outer_loop.checkpoint.CheckpointError: the checkpoint is unreadable, or
+            was made under other settings or by other amppi code (every difference
+            named), or the folder holds another run's results and no checkpoint.
+    """
+    path = folder / CHECKPOINT_FILE
+    if not path.exists():
+        if (folder / MANIFEST_FILE).exists():
+            raise checkpoint.CheckpointError(
+                f"{folder} holds the results of another run ({MANIFEST_FILE}) and no "
+                f"{CHECKPOINT_FILE} to go on from: give another out, or empty the folder"
+            )
+        return None
+    manifest = checkpoint.read_manifest(path)
+    found = provenance.differences(manifest.get("settings", {}), record)
+    there = manifest.get("code", {}).get("amppi_sha256", "?")
+    if there != provenance.code_fingerprint():
+        found.append(
+            f"code: amppi sources {there[:12]} there, {provenance.code_fingerprint()[:12]} now"
+        )
+    if found:
+        raise checkpoint.CheckpointError(
+            f"{path}: checkpoint of another run, at iteration {manifest.get('iteration')} of "
+            f"{manifest.get('settings', {}).get('iterations')}: {'; '.join(found)}. Call tune "
+            "with the settings it was made with to go on, or give another out to start anew"
+        )
+    return manifest
