@@ -29,7 +29,23 @@ LOCK_NAME = ".lock"
 
 
 class FolderLocked(RuntimeError):
-    """Another live process writes into this run folder."""
+    """Another live process writes into this run folder.
+
+    Attributes:
+        folder: the run folder.
+        holder: who holds it, as its lock file says: ``"pid P on HOST since START
+            (COMMAND)"``, or ``"another process"`` where the file does not say.
+    """
+
+    def __init__(self, folder: Path | str, holder: str):
+        self.folder, self.holder = Path(folder), holder
+        super().__init__(
+            f"{folder} is being written by {holder}: wait for it to finish, "
+            "or write into another folder"
+        )
+
+    def __reduce__(self):
+        return type(self), (self.folder, self.holder)
 
 
 def _holder(handle) -> str:
@@ -64,10 +80,7 @@ def hold(folder: Path | str) -> Iterator[Path]:
         try:
             fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise FolderLocked(
-                f"{folder} is being written by {_holder(handle)}: wait for it to finish, "
-                "or write into another folder"
-            ) from None
+            raise FolderLocked(folder, _holder(handle)) from None
         info = {
             "pid": os.getpid(),
             "host": socket.gethostname(),

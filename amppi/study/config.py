@@ -20,10 +20,12 @@ from amppi.outer_loop import INITIAL_DESIGNS, EvalConfig, design_size, evaluatio
 from amppi.outer_loop.builder import check_design
 from amppi.study import cell_groups, executors
 
-__all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "SweepConfig"]
+__all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "EXIT_USAGE", "SweepConfig"]
 
 #: ``--methods`` when not given.
 DEFAULT_METHODS = ("random", "bore-mlp")
+#: The exit status of bad arguments, or of an ``--out`` another live sweep writes into.
+EXIT_USAGE = 2
 #: The exit status of a sweep stopped by ``--time-budget`` (rerun to resume).
 EXIT_TIME_BUDGET = 3
 

@@ -15,6 +15,10 @@ refuses (naming the fields) a cell or checkpoint made under other settings
 ``figure3.png``, ``table2.md`` and ``stats.md`` are (re)written from every finished cell
 (:func:`amppi.study.report.write_outputs`).
 
+One sweep writes into a folder at a time: it holds ``OUT/.lock``
+(:mod:`amppi.records.lock`) for its whole life, and a second sweep into the same
+folder exits at once with status 2, naming the holder's pid, host, start and command.
+
 ``--batch Q`` (beyond the paper): after the initial design each method asks
 ``Q`` candidates per iteration (:mod:`amppi.optim.batch`) and all ``methods x Q`` are
 evaluated in one batched call. ``--iterations`` and ``--chunk-iterations`` count
@@ -64,7 +68,7 @@ import numpy as np  # noqa: E402
 from amppi import multi_device  # noqa: E402
 from amppi.outer_loop import RunResult  # noqa: E402
 from amppi.outer_loop.builder import RunPlan, resolve_methods  # noqa: E402
-from amppi.records import atomic, provenance  # noqa: E402
+from amppi.records import atomic, lock, provenance  # noqa: E402
 from amppi.records import rows as result_rows  # noqa: E402
 from amppi.records.manifest import run_manifest, write_manifest  # noqa: E402
 from amppi.study import (  # noqa: E402
@@ -77,13 +81,14 @@ from amppi.study import (  # noqa: E402
 )
 from amppi.study.arguments import parse_args  # noqa: E402
 from amppi.study.cell_groups import Group, plan_groups  # noqa: E402
-from amppi.study.config import EXIT_TIME_BUDGET, SweepConfig  # noqa: E402
+from amppi.study.config import EXIT_TIME_BUDGET, EXIT_USAGE, SweepConfig  # noqa: E402
 from amppi.study.programs import program  # noqa: E402
 from amppi.study.resume import settings  # noqa: E402
 from amppi.tuning.progress import Progress, run_label  # noqa: E402
 
 __all__ = [
     "EXIT_TIME_BUDGET",
+    "EXIT_USAGE",
     "Group",
     "SweepConfig",
     "TimeBudgetReached",
@@ -347,17 +352,27 @@ def run_group(
 def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = None) -> list[dict]:
     """Run (or resume) the sweep and write results, manifest, Figure 3 and Table 2.
 
+    The sweep holds ``config.out``'s lock (:func:`amppi.records.lock.hold`) from before
+    it reads anything there until it returns, so it is the folder's only writer; the
+    temporary files it finds there at start were left by dead writers and are deleted.
     ``on_stall(idle_seconds)`` is called if a local group's run stops making progress
     (``python -m experiments.sweep`` restarts itself; see :mod:`amppi.study.watchdog`).
 
     Raises:
+        FolderLocked: another live process holds ``config.out`` (nothing is read,
+            deleted or computed then).
         ResultsError: a finished cell or a checkpoint is corrupt or belongs to other
             settings (nothing is computed then).
         TimeBudgetReached: ``config.time_budget`` stopped the sweep between chunks.
     """
-    budget = _Budget(config.time_budget)
     out_dir = Path(config.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with lock.hold(out_dir):
+        return _run_held(config, out_dir, on_stall)
+
+
+def _run_held(config: SweepConfig, out_dir: Path, on_stall) -> list[dict]:
+    """:func:`run_sweep`'s work, ``out_dir``'s lock held."""
+    budget = _Budget(config.time_budget)
     atomic.remove_stale_temporaries(out_dir)
     manifest_path = out_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
@@ -394,7 +409,8 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
 
 
 def main(argv: list[str] | None = None) -> None:
-    """The command line; exit status 0 done, 1 error, 2 bad arguments, 3 time budget."""
+    """The command line. Exit status: 0 done; 1 an error (one line, ``error: ...``);
+    2 bad arguments, or ``--out`` held by another live sweep; 3 time budget reached."""
     argv = sys.argv[1:] if argv is None else list(argv)
     config = parse_args(argv)
     jax.config.update("jax_compilation_cache_dir", xla_flags.compilation_cache_dir())
@@ -404,6 +420,13 @@ def main(argv: list[str] | None = None) -> None:
     )
     try:
         rows = run_sweep(config, on_stall=functools.partial(watchdog.restart_sweep, argv))
+    except lock.FolderLocked as held:
+        print(
+            f"error: --out {held.folder} is being written by {held.holder}: wait for it "
+            "to finish, or choose another --out",
+            file=sys.stderr,
+        )
+        sys.exit(EXIT_USAGE)
     except result_rows.ResultsError as error:
         sys.exit(f"error: {error}")
     except TimeBudgetReached as stop:
