@@ -44,7 +44,10 @@ def _solver_record(system: str, solver: object) -> dict | None:
 def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     """The settings record of a run of ``methods`` on ``system``: all that shapes its numbers.
 
-    The system's Task fields (Table 1 ranges, true theta, default sizes), the
+    The system's Task fields (Table 1 ranges, true theta, default sizes), for a MuJoCo
+    system (:data:`amppi.envs.MJX_SYSTEMS`) its solver and the physics it runs on
+    (``"physics"``: ``"c"``, ``"jax"`` or ``"warp"``, :func:`amppi.envs.physics` of its
+    ``impl`` option, so ``impl=None`` records what it resolved to here), the
     evaluation sizes in effect, the iterations, the candidates per iteration
     (``--batch``), and each method's random stream and ``--set`` options
     (:mod:`amppi.records.provenance` compares records on resume; a record from before a
@@ -55,6 +58,9 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     task = config.task(system)
     evaluation = config.eval_config().resolve(task)
     options = dict(config.system_options_for(system))
+    physics = (
+        {"physics": envs.physics(system, options.get("impl"))} if system in envs.MJX_SYSTEMS else {}
+    )
     return provenance.jsonable(
         {
             "system": {
@@ -62,6 +68,7 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
             },
             "system_options": options,
             "solver": _solver_record(system, options.get("solver")),
+            **physics,
             "evaluation": dataclasses.asdict(evaluation),
             "iterations": config.iterations,
             "batch": config.batch,
@@ -78,10 +85,21 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
 _BEFORE = {"batch": 1}
 
 
-def recorded_settings(record: dict) -> dict:
-    """A stored settings record, with the fields it predates at the value they had then
-    (:data:`_BEFORE`: a record without ``batch`` was made with one candidate per iteration)."""
-    return {**_BEFORE, **record} if record else record
+def recorded_settings(record: dict, system: str) -> dict:
+    """A stored settings record of a run on ``system``, with the fields it predates at
+    the value they had then.
+
+    :data:`_BEFORE`: a record without ``batch`` was made with one candidate per
+    iteration. A MuJoCo system's record without ``physics`` ran on the physics its
+    ``impl`` system option names, and on ``"jax"`` (MJX) without one. An empty record
+    stays empty.
+    """
+    if not record:
+        return record
+    before = dict(_BEFORE)
+    if system in envs.MJX_SYSTEMS:
+        before["physics"] = (record.get("system_options") or {}).get("impl") or "jax"
+    return {**before, **record}
 
 
 def cell_record(config: SweepConfig, system: str, method: str, seed: int) -> dict:
@@ -111,7 +129,7 @@ def check_finished_cells(config: SweepConfig, out_dir: Path) -> None:
                 if not path.exists():
                     continue
                 record = result_rows.read_settings(path)
-                recorded = recorded_settings(record.get("settings", {}))
+                recorded = recorded_settings(record.get("settings", {}), system)
                 found = provenance.differences(recorded, expected)
                 if found:
                     raise result_rows.ResultsError(
@@ -140,7 +158,6 @@ def check_finished_cells(config: SweepConfig, out_dir: Path) -> None:
 
 def checkpoint_path(out_dir: Path, group: Group) -> Path:
     """Where ``group``'s checkpoint lives in the sweep's folder."""
-    """Where ``group``'s checkpoint lives in the sweep's folder."""
     return out_dir / "checkpoints" / f"{group.name or group.system}.npz"
 
 
@@ -168,7 +185,7 @@ def resume_from(config: SweepConfig, group: Group, out_dir: Path) -> dict | None
     manifest = checkpoint.read_manifest(path)
     methods, seeds = tuple(manifest["methods"]), tuple(manifest["seeds"])
     shared = [m for m in methods if m in group.methods]
-    recorded = recorded_settings(dict(manifest["settings"]))
+    recorded = recorded_settings(dict(manifest["settings"]), group.system)
     recorded["methods"] = {m: v for m, v in recorded["methods"].items() if m in shared}
     found = provenance.differences(recorded, settings(config, group.system, shared))
     if manifest["code"]["amppi_sha256"] != provenance.code_fingerprint():
