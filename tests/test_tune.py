@@ -307,3 +307,35 @@ def test_a_run_into_out_stops_resumes_and_returns_the_uninterrupted_history(tmp_
     whole.save(tmp_path / "saved")
     with pytest.raises(checkpoint.CheckpointError, match=r"results of another run"):
         amppi.tune(**run, out=tmp_path / "saved")
+
+
+def test_evaluate_rescores_the_best_points_on_fresh_episodes():
+    result = amppi.tune("pendulum", ["random", "tpe"], num_initial=1, progress=False, **TINY)
+    fresh = result.evaluate(num_episodes=3, key=7)
+    assert list(fresh) == ["random", "tpe"]
+    for method, scored in fresh.items():
+        assert scored.returns.shape == (3,) and np.isfinite(scored.returns).all()
+        assert np.isfinite([scored.g, scored.g_std, scored.g_sem]).all()
+        assert scored.g == pytest.approx(np.mean(scored.returns))
+        assert scored.reported_g == result.best[method].g
+        assert scored.g != scored.reported_g  # episodes the run did not see
+        assert "on 3 fresh episodes; the run reported" in str(scored)
+    again = result.evaluate(num_episodes=3, key=jax.random.key(7), methods="tpe")
+    assert list(again) == ["tpe"]
+    np.testing.assert_array_equal(again["tpe"].returns, fresh["tpe"].returns)
+    default = result.evaluate(num_episodes=1, methods=["random"])["random"]
+    assert np.isnan(default.g_sem) and default.num_episodes == 1  # one episode: no s.e.
+
+    calls = []
+
+    def objective(phi, psi):  # a tune_host objective: Python floats and NumPy arrays
+        calls.append((phi.temperature, psi.mean))
+        return -float(phi.temperature)
+
+    host = result.evaluate(num_episodes=2, methods="random", objective=objective)["random"]
+    assert len(calls) == 2 and isinstance(calls[0][0], float) and calls[0][1].shape == (1,)
+    assert host.g == pytest.approx(-result.best["random"].phi["temperature"], rel=1e-6)
+    with pytest.raises(ValueError, match=r"num_episodes must be an int >= 1, got 0"):
+        result.evaluate(num_episodes=0)
+    with pytest.raises(ValueError, match=r"methods: 'cmaes' not tuned; tuned: random, tpe"):
+        result.evaluate(methods=["cmaes"])

@@ -4,6 +4,8 @@
 
     result = amppi.tune("pendulum", ["random", "bore-mlp"], iterations=20, seeds=2)
     print(result.summary())                   # best (phi, psi) per method, by name
+    fresh = result.evaluate(num_episodes=20)  # the best points on fresh episodes
+    result.plot("history.png", kind="history")  # also figure3, slice, parallel
     tuned = result.controller("bore-mlp")      # MPPI + the best (phi, psi)
     cstate = tuned.init(key)
     action, cstate, info = tuned.step(key, cstate, observed_state)
@@ -19,7 +21,9 @@ or a user's own :class:`~amppi.envs.Env` given with its action bounds, true thet
 search ranges (:func:`as_task`). The run is the sweep's: :func:`amppi.outer_loop.make_chunked_run`
 with the methods in lock-step (their candidates evaluated in one batched call, common
 random numbers), the seeds vmapped, the same method ids and seed keys as
-``python -m experiments.sweep``, so the same settings give the same history.
+``python -m experiments.sweep``, so the same settings give the same history. Given
+``out=folder``, :func:`tune` checkpoints after every chunk and a later call goes on from
+there.
 
 Modules: :mod:`~amppi.tuning.compiled` (``tune``), :mod:`~amppi.tuning.host_loop`
 (``tune_host``), :mod:`~amppi.tuning.result` (``TuneResult``),
@@ -28,7 +32,15 @@ Modules: :mod:`~amppi.tuning.compiled` (``tune``), :mod:`~amppi.tuning.host_loop
 
 from amppi.tuning.compiled import tune
 from amppi.tuning.host_loop import tune_host
-from amppi.tuning.result import TunedController, TunedPoint, TuneResult
+from amppi.tuning.result import Rescored, TunedController, TunedPoint, TuneResult
 from amppi.tuning.user_task import as_task
 
-__all__ = ["TuneResult", "TunedController", "TunedPoint", "as_task", "tune", "tune_host"]
+__all__ = [
+    "Rescored",
+    "TuneResult",
+    "TunedController",
+    "TunedPoint",
+    "as_task",
+    "tune",
+    "tune_host",
+]

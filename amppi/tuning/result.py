@@ -10,26 +10,38 @@ point and the tuned controller are :mod:`amppi.tuning.tuned`'s. :meth:`TuneResul
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping
+import types
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array
 
-from amppi.checks import check_choice
+from amppi.checks import check_choice, check_int
 from amppi.envs.base import Task
-from amppi.outer_loop import EvalConfig, RunResult, make_controller, row_iterations
+from amppi.outer_loop import (
+    EvalConfig,
+    RunResult,
+    make_controller,
+    make_evaluate,
+    row_iterations,
+)
 from amppi.tuning import storage
-from amppi.tuning.tuned import TunedController, TunedPoint, best_point
+from amppi.tuning.tuned import Rescored, TunedController, TunedPoint, best_point
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = [
+    "FRESH_SEED",
     "PLOT_KINDS",
+    "Rescored",
     "TuneResult",
     "TunedController",
     "TunedPoint",
@@ -41,6 +53,8 @@ __all__ = [
 RESULTS_FILE, MANIFEST_FILE = storage.RESULTS_FILE, storage.MANIFEST_FILE
 #: ``manifest.json``'s ``config.source`` for a saved :class:`TuneResult`.
 SOURCE = storage.SOURCE
+#: The seed of :meth:`TuneResult.evaluate`'s default key, ``jax.random.key(FRESH_SEED)``.
+FRESH_SEED = 0x5EED
 #: The figures :meth:`TuneResult.plot` draws (its ``kind``).
 PLOT_KINDS = ("figure3", "history", "slice", "parallel")
 
@@ -144,6 +158,101 @@ class TuneResult:
         sizes = EvalConfig(num_samples=num_samples, horizon=horizon).resolve(self.config)
         controller = make_controller(self.task, sizes.num_samples, sizes.horizon, **options)
         return TunedController(controller, params, psi)
+
+    def evaluate(
+        self,
+        num_episodes: int = 20,
+        key: Array | int | None = None,
+        *,
+        methods: str | Sequence[str] | None = None,
+        objective: Callable[[Any, Any], float] | None = None,
+    ) -> Mapping[str, Rescored]:
+        """Score each method's best point again on ``num_episodes`` fresh episodes.
+
+        The best g a run reports (:attr:`best`) is the maximum over every noisy
+        evaluation of the run, so it is optimistic (the winner's curse): its point was
+        picked because its episodes went well. Scored again on episodes the run never
+        saw, under the run's K, T and episode length, the mean return is an unbiased
+        estimate of that point's g. Every method's point is scored under the same
+        episodes (common random numbers), in one batched call, compiled per call.
+
+        Fresh episodes: episode ``e`` runs from ``jax.random.split(key, num_episodes)[e]``;
+        the run's evaluations ran from ``fold_in(eval_key, t)`` with ``eval_key`` split off
+        ``jax.random.key(seed)`` (:class:`~amppi.outer_loop.RunCarry`), a different stream
+        for any ``key``.
+
+        Args:
+            num_episodes: ``n``, the fresh episodes per point (>= 1).
+            key: a typed PRNG key or an int seed of one; ``None``:
+                ``jax.random.key(FRESH_SEED)``.
+            methods: the methods to score (names of :attr:`methods`); ``None``: all.
+            objective: for a :func:`~amppi.tuning.tune_host` result, its
+                ``evaluate(phi, psi) -> g``, called ``n`` times per point (``key`` is
+                then unused); ``None``: the task's own JAX episodes
+                (:func:`amppi.outer_loop.make_evaluate`).
+
+        Returns:
+            method -> its :class:`Rescored`: ``g`` the mean of the ``n`` returns,
+            ``g_std`` and ``g_sem`` their std and standard error, ``reported_g`` the
+            run's value. A method without a finite point gets NaNs and no episodes run.
+
+        Raises:
+            ValueError: ``num_episodes`` not an int >= 1, or an unknown method.
+
+        Example (``result`` from :func:`~amppi.tuning.tune`'s example)::
+
+            fresh = result.evaluate(num_episodes=20)
+            fresh["bore-mlp"].g, fresh["bore-mlp"].reported_g  # fresh g <= reported, mostly
+        """
+        check_int("num_episodes", num_episodes, 1)
+        names = (
+            self.methods
+            if methods is None
+            else ((methods,) if isinstance(methods, str) else tuple(methods))
+        )
+        unknown = [m for m in names if m not in self.best]
+        if unknown:
+            raise ValueError(
+                f"methods: {', '.join(map(repr, unknown))} not tuned; tuned: "
+                f"{', '.join(self.methods)}"
+            )
+        scored = [m for m in names if math.isfinite(self.best[m].g)]
+        returns: dict[str, np.ndarray] = {m: np.full(0, np.nan) for m in names}
+        if scored:
+            x = jnp.asarray(np.stack([self.best[m].x for m in scored]))
+            params, psi = self.task.decode(x)
+            if objective is None:
+                if key is None or isinstance(key, int):
+                    key = jax.random.key(FRESH_SEED if key is None else key)
+                sizes = dataclasses.replace(self.config, num_episodes=num_episodes)
+                evaluate = make_evaluate(self.task, sizes)
+                batched = jax.jit(jax.vmap(lambda p, q: evaluate(key, p, q)[1].returns))
+                values = np.asarray(batched(params, psi), np.float64)
+            else:
+                values = np.asarray(
+                    [
+                        [
+                            float(objective(*_host_point(params, psi, i)))
+                            for _ in range(num_episodes)
+                        ]
+                        for i in range(len(scored))
+                    ]
+                )
+            returns.update(zip(scored, values, strict=True))
+        out = {}
+        for m in names:
+            r = returns[m]
+            n = r.size
+            out[m] = Rescored(
+                method=m,
+                g=float(np.mean(r)) if n else math.nan,
+                g_std=float(np.std(r)) if n else math.nan,
+                g_sem=float(np.std(r, ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+                num_episodes=num_episodes if n else 0,
+                reported_g=self.best[m].g,
+                returns=r,
+            )
+        return types.MappingProxyType(out)
 
     def rows(self) -> list[dict]:
         """One dict per evaluation, in ``results.csv``'s columns
@@ -317,3 +426,10 @@ class TuneResult:
                 f"{point.seed}, iteration {point.iteration}) at {named}"
             )
         return "\n".join(lines)
+
+
+def _host_point(params, psi, i: int):
+    """Candidate ``i`` of batched ``(params, psi)`` as :func:`~amppi.tuning.tune_host`
+    passes it: float phi fields, NumPy ``(P,)`` psi fields."""
+    one = lambda tree, cast: type(tree)(*(cast(np.asarray(v)[i]) for v in tree))
+    return one(params, float), one(psi, np.asarray)

@@ -25,7 +25,7 @@ from amppi.distributions import GammaParams
 from amppi.envs.base import Task
 from amppi.outer_loop import RunResult
 
-__all__ = ["TunedController", "TunedPoint", "best_point"]
+__all__ = ["Rescored", "TunedController", "TunedPoint", "best_point"]
 
 
 class TunedController(NamedTuple):
@@ -115,6 +115,40 @@ class TunedPoint:
     phi: Mapping[str, float]
     psi: Mapping[str, float]
     evaluation: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Rescored:
+    """A method's best point scored again on fresh episodes
+    (:meth:`~amppi.tuning.TuneResult.evaluate`).
+
+    Attributes:
+        method: the method's name.
+        g: the mean of the fresh episodes' returns (NaN where the method has no finite
+            point, or an episode diverged).
+        g_std: the std of those returns (``ddof=0``, as the history's ``g_std``).
+        g_sem: the standard error of ``g``, ``std(returns, ddof=1) / sqrt(n)`` (NaN for
+            one episode).
+        num_episodes: ``n``, the fresh episodes.
+        reported_g: the run's best g of that point (:attr:`TunedPoint.g`): the maximum
+            over every noisy evaluation of the run, so biased upward; ``g`` is not.
+        returns: ``(n,)`` the fresh episodes' returns.
+    """
+
+    method: str
+    g: float
+    g_std: float
+    g_sem: float
+    num_episodes: int
+    reported_g: float
+    returns: np.ndarray
+
+    def __str__(self) -> str:
+        return (
+            f"{self.method}: g = {self.g:.4g} +- {self.g_sem:.2g} (s.e.; episode std "
+            f"{self.g_std:.3g}) on {self.num_episodes} fresh episodes; the run reported "
+            f"{self.reported_g:.4g}"
+        )
 
 
 def best_point(
