@@ -20,7 +20,7 @@ from amppi.outer_loop import INITIAL_DESIGNS, EvalConfig, design_size, evaluatio
 from amppi.outer_loop.builder import check_design
 from amppi.study import cell_groups, executors
 
-__all__ = ["DEFAULT_METHODS", "EXIT_TIME_BUDGET", "EXIT_USAGE", "SweepConfig"]
+__all__ = ["DEFAULT_METHODS", "EXIT_FAILED", "EXIT_TIME_BUDGET", "EXIT_USAGE", "SweepConfig"]
 
 #: ``--methods`` when not given.
 DEFAULT_METHODS = ("random", "bore-mlp")
@@ -28,6 +28,9 @@ DEFAULT_METHODS = ("random", "bore-mlp")
 EXIT_USAGE = 2
 #: The exit status of a sweep stopped by ``--time-budget`` (rerun to resume).
 EXIT_TIME_BUDGET = 3
+#: The exit status of a finished sweep in which some cell has no finite g (every
+#: evaluation failed); its outputs are written.
+EXIT_FAILED = 4
 
 
 def _flag(name: str) -> str:

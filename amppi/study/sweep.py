@@ -19,6 +19,11 @@ One sweep writes into a folder at a time: it holds ``OUT/.lock``
 (:mod:`amppi.records.lock`) for its whole life, and a second sweep into the same
 folder exits at once with status 2, naming the holder's pid, host, start and command.
 
+Failed evaluations are said: after the outputs, one warning line per system with a
+non-finite g or non-finite rollouts (how many of how many, which cells,
+:func:`nonfinite`), and a sweep in which some cell has no finite g at all exits with
+status 4 (:data:`EXIT_FAILED`) after writing everything.
+
 ``--batch Q`` (beyond the paper): after the initial design each method asks
 ``Q`` candidates per iteration (:mod:`amppi.optim.batch`) and all ``methods x Q`` are
 evaluated in one batched call. ``--iterations`` and ``--chunk-iterations`` count
@@ -81,18 +86,25 @@ from amppi.study import (  # noqa: E402
 )
 from amppi.study.arguments import parse_args  # noqa: E402
 from amppi.study.cell_groups import Group, plan_groups  # noqa: E402
-from amppi.study.config import EXIT_TIME_BUDGET, EXIT_USAGE, SweepConfig  # noqa: E402
+from amppi.study.config import (  # noqa: E402
+    EXIT_FAILED,
+    EXIT_TIME_BUDGET,
+    EXIT_USAGE,
+    SweepConfig,
+)
 from amppi.study.programs import program  # noqa: E402
 from amppi.study.resume import settings  # noqa: E402
 from amppi.tuning.progress import Progress, run_label  # noqa: E402
 
 __all__ = [
+    "EXIT_FAILED",
     "EXIT_TIME_BUDGET",
     "EXIT_USAGE",
     "Group",
     "SweepConfig",
     "TimeBudgetReached",
     "main",
+    "nonfinite",
     "parse_args",
     "plan_groups",
     "run_group",
@@ -405,12 +417,63 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall) -> list[dict]:
     write_manifest(manifest_path, run_manifest(asdict(config), timings))
     results_csv = out_dir / "results.csv"
     report.write_outputs(rows, out_dir, [report.source(results_csv, len(rows))])
+    warnings, _ = nonfinite(config, rows)
+    for line in warnings:
+        print(line, file=sys.stderr)
     return rows
+
+
+def _rollouts_per_evaluation(config: SweepConfig, system: str) -> int:
+    """K x n_e x n_s: the MPPI rollouts behind one evaluation of g on ``system``."""
+    sizes = config.eval_config().resolve(config.task(system))
+    return sizes.num_samples * sizes.num_episodes * sizes.episode_length
+
+
+def nonfinite(config: SweepConfig, rows: Sequence[dict]) -> tuple[list[str], list[str]]:
+    """The sweep's failed evaluations: a non-finite g, or non-finite rollouts.
+
+    Args:
+        config: the sweep (for the rollouts behind one evaluation).
+        rows: its rows (:func:`run_sweep`'s), with ``g`` and ``nonfinite_rollouts``.
+
+    Returns:
+        ``(warnings, failed)``: one warning line per system with any non-finite g or
+        rollout (``"warning: SYSTEM: A of B evaluations gave a non-finite g (METHOD seed
+        S: a of b, ...); R of T rollouts were non-finite"``, the cells with a
+        non-finite g named), and the cells (``"SYSTEM METHOD seed S"``) where every
+        evaluation gave a non-finite g, in the order of the rows.
+    """
+    warnings, failed = [], []
+    by_system: dict[str, dict[tuple[str, int], list[dict]]] = {}
+    for row in rows:
+        by_system.setdefault(row["system"], {}).setdefault((row["method"], row["seed"]), []).append(
+            row
+        )
+    for system, cells in by_system.items():
+        per_rollouts = _rollouts_per_evaluation(config, system)
+        bad_g, bad_rollouts, evaluations, named = 0, 0, 0, []
+        for (method, seed), cell in cells.items():
+            bad = sum(not np.isfinite(r["g"]) for r in cell)
+            bad_g, evaluations = bad_g + bad, evaluations + len(cell)
+            bad_rollouts += sum(int(r["nonfinite_rollouts"]) for r in cell)
+            if bad:
+                named.append(f"{method} seed {seed}: {bad} of {len(cell)}")
+            if bad == len(cell):
+                failed.append(f"{system} {method} seed {seed}")
+        if bad_g or bad_rollouts:
+            cells_named = f" ({', '.join(named)})" if named else ""
+            warnings.append(
+                f"warning: {system}: {bad_g} of {evaluations} evaluations gave a non-finite g"
+                f"{cells_named}; {bad_rollouts} of {evaluations * per_rollouts} rollouts "
+                "were non-finite"
+            )
+    return warnings, failed
 
 
 def main(argv: list[str] | None = None) -> None:
     """The command line. Exit status: 0 done; 1 an error (one line, ``error: ...``);
-    2 bad arguments, or ``--out`` held by another live sweep; 3 time budget reached."""
+    2 bad arguments, or ``--out`` held by another live sweep; 3 time budget reached;
+    4 finished, its outputs written, but some cell has no finite g (:func:`nonfinite`)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     config = parse_args(argv)
     jax.config.update("jax_compilation_cache_dir", xla_flags.compilation_cache_dir())
@@ -437,6 +500,15 @@ def main(argv: list[str] | None = None) -> None:
         )
         sys.exit(EXIT_TIME_BUDGET)
     print(summary(rows, config.out))
+    _, failed = nonfinite(config, rows)
+    if failed:
+        print(
+            f"error: every evaluation of {len(failed)} cell(s) gave a non-finite g "
+            f"({', '.join(failed)}): the simulation diverges (NaN or inf in its states or "
+            "rewards) for every candidate; check the system's dynamics and its ranges",
+            file=sys.stderr,
+        )
+        sys.exit(EXIT_FAILED)
 
 
 def summary(rows: Sequence[dict], out: str) -> str:
