@@ -282,7 +282,8 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
             callback(done, g)
 
     if manifest is None:
-        with progress.compiling("the initial design"):
+        start = "the initial design" if plan.design_size else "the optimisers' start"
+        with progress.compiling(start):
             init = compiled.executable("init", None, values, keys)
         progress.run_clock()
         carry, design_history = init(values, keys)
@@ -295,6 +296,7 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
         carry, history, elapsed, _ = checkpoint.load(path, template)
         parts, done = [history], len(elapsed)
         progress.resume(elapsed)
+        progress(np.zeros(0, int), history.g)  # no new iteration; the best g so far
     sizes = _chunk_sizes(plan.iterations - done, chunk_iterations)
     if sizes:
         what = f"chunks of {' and '.join(map(str, sorted(set(sizes))))} iterations"
