@@ -24,6 +24,11 @@ non-finite g or non-finite rollouts (how many of how many, which cells,
 :func:`nonfinite`), and a sweep in which some cell has no finite g at all exits with
 status 4 (:data:`EXIT_FAILED`) after writing everything.
 
+SIGINT (Ctrl-C) and SIGTERM stop the sweep at its next safe point (before the next
+chunk, its last checkpoint written; a group's cells are written whole): it prints the
+command that resumes and exits 130 / 143. A second signal acts at once (the files on
+disk are whole either way).
+
 ``--batch Q`` (beyond the paper): after the initial design each method asks
 ``Q`` candidates per iteration (:mod:`amppi.optim.batch`) and all ``methods x Q`` are
 evaluated in one batched call. ``--iterations`` and ``--chunk-iterations`` count
@@ -52,10 +57,13 @@ private instance on this machine), writing into ``--out`` on a shared file syste
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
+import os
 import shlex
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -101,6 +109,8 @@ __all__ = [
     "EXIT_TIME_BUDGET",
     "EXIT_USAGE",
     "Group",
+    "Interrupted",
+    "StopRequest",
     "SweepConfig",
     "TimeBudgetReached",
     "main",
@@ -110,11 +120,66 @@ __all__ = [
     "run_group",
     "run_sweep",
     "settings",
+    "stop_on_signals",
 ]
 
 
 class TimeBudgetReached(Exception):
     """The sweep stopped between chunks: the next one would have crossed ``--time-budget``."""
+
+
+class Interrupted(Exception):
+    """A SIGINT or SIGTERM stopped the sweep at a safe point (every checkpoint and cell
+    on disk whole); ``signum`` is the signal, the message where it stopped."""
+
+    def __init__(self, signum: int, where: str):
+        self.signum = signum
+        super().__init__(where)
+
+
+class StopRequest:
+    """A request to stop at the sweep's next safe point: before a group starts, before
+    each chunk (after the last one's checkpoint), and before the outputs are written.
+
+    ``signum`` is ``None`` until :func:`stop_on_signals` (or the caller) sets it.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def check(self, where: str) -> None:
+        """Raise :class:`Interrupted` (``where`` its message) if a stop was requested."""
+        if self.signum is not None:
+            raise Interrupted(self.signum, where)
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: StopRequest, signals=(signal.SIGINT, signal.SIGTERM)):
+    """Within the block, the first of ``signals`` sets ``stop.signum`` (and says so on
+    stderr) instead of acting; the handlers before the block are back for a second one
+    (SIGINT's ``KeyboardInterrupt``, SIGTERM's termination), and after the block.
+
+    Call it from the main thread (``signal.signal``'s rule).
+    """
+    previous = {number: signal.getsignal(number) for number in signals}
+
+    def note(signum, frame) -> None:
+        stop.signum = signum
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        os.write(
+            sys.stderr.fileno(),
+            f"\n{signal.Signals(signum).name} received: stopping at the next checkpoint "
+            "(send it again to stop at once)\n".encode(),
+        )
+
+    for number in signals:
+        signal.signal(number, note)
+    try:
+        yield stop
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 _Progress = Progress  # the run's reporter (amppi.tuning.progress)
@@ -130,8 +195,9 @@ class _Budget:
     the budget is not spent.
     """
 
-    def __init__(self, seconds: float | None):
+    def __init__(self, seconds: float | None, stop: StopRequest | None = None):
         self.seconds = seconds
+        self.stop = StopRequest() if stop is None else stop
         self.start = time.perf_counter()
         self.ran_a_chunk = False
 
@@ -270,10 +336,12 @@ def run_group(
     Raises:
         TimeBudgetReached: ``budget`` does not allow the next chunk; the checkpoint
             holds every chunk done.
+        Interrupted: ``budget.stop`` was requested; the checkpoint holds every chunk done.
         CheckpointError: the checkpoint cannot be resumed.
     """
     budget = _Budget(None) if budget is None else budget
     path = resume.checkpoint_path(out_dir, group)
+    budget.stop.check(f"{group.system} not started")
     if not budget.allows(None):
         raise TimeBudgetReached(f"{group.system} not started")
     manifest = resume.resume_from(config, group, out_dir)
@@ -314,6 +382,14 @@ def run_group(
         resumed_at = float(elapsed[-1]) if len(elapsed) else 0.0
         progress.resume(elapsed)
     done = len(elapsed)
+
+    def stopped_at() -> str:
+        return (
+            f"{group.system} stopped after iteration {done} of {config.iterations}; "
+            f"its checkpoint is {path}"
+        )
+
+    budget.stop.check(stopped_at())
     sizes = _chunk_sizes(config.iterations - done, config.chunk_iterations)
     with progress.compiling():
         compiled = {
@@ -328,11 +404,9 @@ def run_group(
     rate = None  # the slowest seconds per iteration of this group's chunks so far
     try:
         for n in sizes:
+            budget.stop.check(stopped_at())
             if not budget.allows(None if rate is None else rate * n):
-                raise TimeBudgetReached(
-                    f"{group.system} stopped after iteration {done} of {config.iterations}; "
-                    f"its checkpoint is {path}"
-                )
+                raise TimeBudgetReached(stopped_at())
             chunk_start = time.perf_counter()
             carry, chunk = compiled[n](carry)
             chunk = _host(chunk, len(seeds))
@@ -361,7 +435,11 @@ def run_group(
     }
 
 
-def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = None) -> list[dict]:
+def run_sweep(
+    config: SweepConfig,
+    on_stall: Callable[[float], None] | None = None,
+    stop: StopRequest | None = None,
+) -> list[dict]:
     """Run (or resume) the sweep and write results, manifest, Figure 3 and Table 2.
 
     The sweep holds ``config.out``'s lock (:func:`amppi.records.lock.hold`) from before
@@ -369,6 +447,9 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
     temporary files it finds there at start were left by dead writers and are deleted.
     ``on_stall(idle_seconds)`` is called if a local group's run stops making progress
     (``python -m experiments.sweep`` restarts itself; see :mod:`amppi.study.watchdog`).
+    ``stop`` (local executor): once requested, the sweep stops at its next safe point
+    (:class:`StopRequest`; ``python -m experiments.sweep`` requests it on SIGINT and
+    SIGTERM, :func:`stop_on_signals`).
 
     Raises:
         FolderLocked: another live process holds ``config.out`` (nothing is read,
@@ -376,15 +457,17 @@ def run_sweep(config: SweepConfig, on_stall: Callable[[float], None] | None = No
         ResultsError: a finished cell or a checkpoint is corrupt or belongs to other
             settings (nothing is computed then).
         TimeBudgetReached: ``config.time_budget`` stopped the sweep between chunks.
+        Interrupted: ``stop`` was requested; every finished chunk is checkpointed and
+            every finished cell written.
     """
     out_dir = Path(config.out)
     with lock.hold(out_dir):
-        return _run_held(config, out_dir, on_stall)
+        return _run_held(config, out_dir, on_stall, stop)
 
 
-def _run_held(config: SweepConfig, out_dir: Path, on_stall) -> list[dict]:
+def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
     """:func:`run_sweep`'s work, ``out_dir``'s lock held."""
-    budget = _Budget(config.time_budget)
+    budget = _Budget(config.time_budget, stop)
     atomic.remove_stale_temporaries(out_dir)
     manifest_path = out_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
@@ -411,6 +494,7 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall) -> list[dict]:
     )
     for timing in executors.run(config.executor, work, groups, config.address, config.progress):
         timings.setdefault(timing["system"], []).append(timing)
+    budget.stop.check("every cell is finished, the outputs are not written")
     rows = result_rows.merge_cells(
         out_dir, cells, config.iterations, config.design_size(), config.batch
     )
@@ -473,7 +557,9 @@ def nonfinite(config: SweepConfig, rows: Sequence[dict]) -> tuple[list[str], lis
 def main(argv: list[str] | None = None) -> None:
     """The command line. Exit status: 0 done; 1 an error (one line, ``error: ...``);
     2 bad arguments, or ``--out`` held by another live sweep; 3 time budget reached;
-    4 finished, its outputs written, but some cell has no finite g (:func:`nonfinite`)."""
+    4 finished, its outputs written, but some cell has no finite g (:func:`nonfinite`);
+    130 / 143 stopped by SIGINT / SIGTERM at a safe point (:class:`StopRequest`), its
+    last line the command that resumes."""
     argv = sys.argv[1:] if argv is None else list(argv)
     config = parse_args(argv)
     jax.config.update("jax_compilation_cache_dir", xla_flags.compilation_cache_dir())
@@ -481,8 +567,20 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"device: {jax.default_backend()} {[d.device_kind for d in jax.devices()]}", file=sys.stderr
     )
-    try:
-        rows = run_sweep(config, on_stall=functools.partial(watchdog.restart_sweep, argv))
+    resume_command = f"{program('sweep')} {shlex.join(argv)}"
+    stop = StopRequest()
+    try:  # the Ray executor's driver waits on the cluster: a signal acts on it as usual
+        with stop_on_signals(stop) if config.executor == "local" else contextlib.nullcontext():
+            rows = run_sweep(
+                config, on_stall=functools.partial(watchdog.restart_sweep, argv), stop=stop
+            )
+    except Interrupted as stopped:
+        print(
+            f"\n{signal.Signals(stopped.signum).name}: {stopped}; nothing is lost. Resume "
+            f"with: {resume_command}",
+            file=sys.stderr,
+        )
+        sys.exit(128 + stopped.signum)
     except lock.FolderLocked as held:
         print(
             f"error: --out {held.folder} is being written by {held.holder}: wait for it "
@@ -492,10 +590,10 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(EXIT_USAGE)
     except result_rows.ResultsError as error:
         sys.exit(f"error: {error}")
-    except TimeBudgetReached as stop:
+    except TimeBudgetReached as reached:
         print(
-            f"\ntime budget of {config.time_budget:g} s reached: {stop}. Rerun the same command "
-            f"to resume:\n  {program('sweep')} {shlex.join(argv)}",
+            f"\ntime budget of {config.time_budget:g} s reached: {reached}. Rerun the same command "
+            f"to resume:\n  {resume_command}",
             file=sys.stderr,
         )
         sys.exit(EXIT_TIME_BUDGET)

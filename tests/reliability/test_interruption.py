@@ -1,7 +1,9 @@
 """SIGKILL a sweep at four moments; the rerun loses no cell, duplicates none, leaves no temp files.
 
 A run that stalls restarts itself through the watchdog and ends with the same rows; a
-run stopped by ``--time-budget`` exits with its status and resumes from its checkpoint.
+run stopped by ``--time-budget`` exits with its status and resumes from its checkpoint;
+a run sent SIGINT or SIGTERM stops at its next checkpoint, says how to resume and exits
+130 / 143.
 
 Faults are injected from outside the package: a driver process patches a function so
 that it kills its own process with SIGKILL at a chosen moment, then runs the sweep.
@@ -12,6 +14,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +63,15 @@ DRIVER = textwrap.dedent(
                 die()
             progress(self, t, *rest)
         sweep._Progress.__call__ = killed
+    elif moment == "slow":  # every iteration after the initial design takes a second more
+        import time
+        import numpy as np
+        progress = sweep._Progress.__call__
+        def slow(self, t, *rest):
+            if np.any(np.atleast_1d(np.asarray(t)) >= 1):
+                time.sleep(1.0)
+            progress(self, t, *rest)
+        sweep._Progress.__call__ = slow
     elif moment == "stall":  # the compiled run hangs in iteration 1, as jaxlib's CPU runtime can
         import time
         import numpy as np
@@ -156,3 +168,46 @@ def test_a_stalled_run_restarts_itself_and_resumes(tmp_path, reference):
     assert "the compiled run is stuck" in done.stderr
     assert "restarting the sweep (1 of 3)" in done.stderr
     assert rows_without_time(tmp_path) == reference
+
+
+@pytest.mark.xdist_group("interruption_reference")  # one worker runs the reference
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_stops_at_a_checkpoint_says_how_to_resume_and_exits_128_plus_it(
+    signum, tmp_path, reference
+):
+    """Chunks of one iteration, each a second slow: the signal goes as soon as the
+    first checkpoint (the initial design's) is on disk; the run stops at its next safe
+    point with its checkpoint whole, and the command it prints finishes the run."""
+    path = tmp_path / "checkpoints" / "pendulum.npz"
+    command = [sys.executable, "-c", DRIVER, "slow", *ARGS, "--chunk-iterations", "1"]
+    process = subprocess.Popen(
+        [*command, "--out", str(tmp_path)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 240
+    while not path.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert path.exists(), process.communicate()[1] if process.poll() is not None else "no file"
+    process.send_signal(signum)
+    _, err = process.communicate(timeout=240)
+    assert process.returncode == 128 + signum, err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    name = signal.Signals(signum).name
+    assert last.startswith(f"{name}: pendulum stopped after iteration "), last
+    assert last.endswith(
+        f"Resume with: python -m experiments.sweep {' '.join(ARGS)} "
+        f"--chunk-iterations 1 --out {tmp_path}"
+    ), last
+    done = checkpoint.read_manifest(path)["iteration"]  # whole, at the last safe point
+    assert 1 <= done < 3 and f"after iteration {done} of 3" in last
+    assert not (tmp_path / "cells").exists()
+    assert not list(tmp_path.rglob(f"{atomic.TEMP_PREFIX}*"))
+
+    resumed = run_driver("none", tmp_path, "--chunk-iterations", "1")
+    assert resumed.returncode == 0, resumed.stderr
+    assert rows_without_time(tmp_path) == reference
+    assert not path.exists()
