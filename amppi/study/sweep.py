@@ -63,8 +63,10 @@ import functools
 import json
 import os
 import shlex
+import shutil
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
@@ -110,9 +112,11 @@ __all__ = [
     "EXIT_USAGE",
     "Group",
     "Interrupted",
+    "OutputFolderError",
     "StopRequest",
     "SweepConfig",
     "TimeBudgetReached",
+    "check_output_folder",
     "main",
     "nonfinite",
     "parse_args",
@@ -183,6 +187,45 @@ def stop_on_signals(stop: StopRequest, signals=(signal.SIGINT, signal.SIGTERM)):
 
 
 _Progress = Progress  # the run's reporter (amppi.tuning.progress)
+
+#: The free space :func:`check_output_folder` asks of ``--out``'s file system.
+MIN_FREE_BYTES = 16 * 2**20
+
+
+class OutputFolderError(result_rows.ResultsError):
+    """``--out`` cannot be created or written, or its file system is (nearly) full."""
+
+
+def check_output_folder(out_dir: Path) -> None:
+    """Make ``out_dir`` (parents too) and write a file there, before any compute.
+
+    The probe is an unnamed temporary file (``tempfile.TemporaryFile``), written and
+    fsynced, so nothing is left behind.
+
+    Raises:
+        OutputFolderError: the folder cannot be made or written (the OS's reason
+            named), or its file system has less than :data:`MIN_FREE_BYTES` free.
+    """
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out_dir) as probe:
+            probe.write(b"amppi")
+            probe.flush()
+            os.fsync(probe.fileno())
+        free = shutil.disk_usage(out_dir).free
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        where = f" ({error.filename})" if error.filename not in (None, str(out_dir)) else ""
+        raise OutputFolderError(
+            f"--out {out_dir}: cannot be created or written: {reason}{where}; "
+            "choose a folder you can write to"
+        ) from None
+    if free < MIN_FREE_BYTES:
+        raise OutputFolderError(
+            f"--out {out_dir}: only {free / 2**20:.1f} MiB free on its file system, a sweep "
+            f"needs at least {MIN_FREE_BYTES // 2**20} MiB; free some space or choose another "
+            "folder"
+        )
 
 
 class _Budget:
@@ -452,6 +495,8 @@ def run_sweep(
     SIGTERM, :func:`stop_on_signals`).
 
     Raises:
+        OutputFolderError: ``config.out`` cannot be made or written, or is full
+            (:func:`check_output_folder`, before anything is compiled).
         FolderLocked: another live process holds ``config.out`` (nothing is read,
             deleted or computed then).
         ResultsError: a finished cell or a checkpoint is corrupt or belongs to other
@@ -461,6 +506,7 @@ def run_sweep(
             every finished cell written.
     """
     out_dir = Path(config.out)
+    check_output_folder(out_dir)
     with lock.hold(out_dir):
         return _run_held(config, out_dir, on_stall, stop)
 
