@@ -131,8 +131,8 @@ def tune_host(
 
     Example (``examples/gym_pendulum_host.py`` tunes MPPI on gymnasium's Pendulum-v1)::
 
-        def evaluate(phi, psi):  # one episode of a simulator JAX cannot trace
-            return run_episode(phi.temperature, phi.noise_std, psi.mean, psi.std)
+        def evaluate(phi, psi):  # a Python g: here a stand-in for a simulator's episode
+            return -abs(phi.temperature - 1.0) - float(np.sum(psi.std))
 
         result = amppi.tune_host(evaluate, "pendulum", "bore-mlp", iterations=20)
     """
