@@ -492,7 +492,8 @@ def run_sweep(
     (``python -m experiments.sweep`` restarts itself; see :mod:`amppi.study.watchdog`).
     ``stop`` (local executor): once requested, the sweep stops at its next safe point
     (:class:`StopRequest`; ``python -m experiments.sweep`` requests it on SIGINT and
-    SIGTERM, :func:`stop_on_signals`).
+    SIGTERM, :func:`stop_on_signals`). After the outputs, one warning line per system
+    with a non-finite g or rollout goes to stderr (:func:`nonfinite`).
 
     Raises:
         OutputFolderError: ``config.out`` cannot be made or written, or is full
