@@ -210,3 +210,26 @@ def test_the_run_pretrains_the_paper_gp_once_before_its_design_and_leaves_others
     assert design.g.shape == (2, 2)  # the pre-collected points are not history rows
     carry, history = run.advance(carry, 2)
     assert bool(carry.states[0].pretrained) and np.all(np.isfinite(history.g))
+
+
+def test_a_pre_collection_in_chunks_gives_the_run_of_one_batched_call():
+    """collect's rows depend only on (key, row): chunked, checkpointable pre-collection
+    fits and runs as init's own one-call pre-collection does."""
+    task = make("pendulum")
+    config = EvalConfig(num_samples=4, horizon=3, num_episodes=1, episode_length=5)
+    fast = dict(pretrain_points=6, fit_restarts=1, fit_steps=5, acq_samples=16)
+    fast |= dict(acq_restarts=1, acq_steps=2, num_initial=2)
+    optimisers = [registry.make("gp-homo", task.space.ndim, 4, **fast)]
+    run = make_chunked_run(task, optimisers, (3,), iterations=4, config=config, num_initial=2)
+    assert run.pretrain_size == 6
+    key = jax.random.key(1)
+    collect = jax.jit(run.collect, static_argnums=2)
+    chunked = jnp.concatenate([collect(key, jnp.int32(start), 2) for start in (0, 2, 4)])
+    whole = collect(key, 0, 6)
+    np.testing.assert_allclose(chunked, whole, rtol=1e-6)
+    from_chunks = run.advance(run.init(key, chunked)[0], 2)[1]
+    at_once = run.advance(run.init(key)[0], 2)[1]
+    np.testing.assert_allclose(from_chunks.x, at_once.x, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(from_chunks.g, at_once.g, rtol=1e-5)
+    with pytest.raises(ValueError, match="the pre-collection has 6 rows"):
+        run.init(key, chunked[:4])

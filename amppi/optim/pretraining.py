@@ -41,6 +41,7 @@ __all__ = [
     "PretrainSample",
     "pretrain_keys",
     "pretrain_points",
+    "pretrain_rows",
     "pretrain_size",
     "pretrain_states",
 ]
@@ -88,15 +89,32 @@ def pretrain_keys(key: Array) -> tuple[Array, Array, Array]:
     return points_key, eval_key, fit_key
 
 
+def pretrain_rows(
+    key: Array, dim: int, start: Array | int, count: int
+) -> tuple[Float[Array, "count d"], Array]:
+    """Rows ``start, ..., start + count - 1`` of the run ``key``'s pre-collection.
+
+    Row ``i`` is the uniform point ``fold_in(points_key, i)`` of ``[0, 1]^dim`` and its
+    evaluation key ``fold_in(eval_key, i)``, so a pre-collection evaluated in chunks of
+    rows is the one evaluated at once. ``start`` may be traced (one compiled program
+    serves every chunk); ``count`` is static.
+
+    Returns:
+        ``(x, keys)``: ``(count, dim)`` points and ``(count,)`` typed evaluation keys.
+    """
+    points_key, eval_key, _ = pretrain_keys(key)
+    rows = jnp.arange(count) + start
+    x = jax.vmap(lambda i: jax.random.uniform(jax.random.fold_in(points_key, i), (dim,)))(rows)
+    return x, jax.vmap(lambda i: jax.random.fold_in(eval_key, i))(rows)
+
+
 def pretrain_points(key: Array, dim: int, n: int) -> Float[Array, "n d"]:
     """``n`` uniform points of ``[0, 1]^dim`` from the run ``key``'s pre-collection stream.
 
     Row ``i`` depends only on ``key`` and ``i`` (``fold_in(points_key, i)``), so the first
     rows of a larger draw are a smaller draw.
     """
-    points_key, _, _ = pretrain_keys(key)
-    keys = jax.vmap(lambda i: jax.random.fold_in(points_key, i))(jnp.arange(n))
-    return jax.vmap(lambda k: jax.random.uniform(k, (dim,)))(keys)
+    return pretrain_rows(key, dim, 0, n)[0]
 
 
 def pretrain_states(
@@ -106,6 +124,7 @@ def pretrain_states(
     states: Sequence[Any],
     evaluate: Callable[[Array, Float[Array, "n d"]], Float[Array, " n"]],
     dim: int,
+    g: Float[Array, " n"] | None = None,
 ) -> tuple[tuple[Any, ...], PretrainSample]:
     """Pre-collect, evaluate once, and fit every optimiser that asks for it.
 
@@ -117,6 +136,8 @@ def pretrain_states(
         evaluate: ``evaluate(keys, x) -> g``: ``(n,)`` typed keys, ``(n, d)`` points of
             the cube, ``(n,)`` objective values; one batched call of ``g``.
         dim: the search-space dimension ``d``.
+        g: ``(n,)`` the pre-collection's values, already evaluated (in chunks of
+            :func:`pretrain_rows`, say); ``None``: ``evaluate`` computes them here.
 
     Returns:
         ``(states, sample)``: the states, fitted where asked, and the ``(n, ...)``
@@ -124,7 +145,7 @@ def pretrain_states(
         asks, and then ``evaluate`` is not called).
 
     Raises:
-        ValueError: optimisers, ids and states differ in number.
+        ValueError: optimisers, ids and states differ in number, or ``g`` is not ``(n,)``.
     """
     if not len(optimisers) == len(method_ids) == len(states):
         raise ValueError(
@@ -134,9 +155,12 @@ def pretrain_states(
     n = pretrain_size(optimisers)
     if n == 0:
         return tuple(states), PretrainSample(jnp.zeros((0, dim)), jnp.zeros((0,)))
-    _, eval_key, fit_key = pretrain_keys(key)
-    x = pretrain_points(key, dim, n)
-    g = evaluate(jax.vmap(lambda i: jax.random.fold_in(eval_key, i))(jnp.arange(n)), x)
+    _, _, fit_key = pretrain_keys(key)
+    x, keys = pretrain_rows(key, dim, 0, n)
+    if g is None:
+        g = evaluate(keys, x)
+    elif g.shape != (n,):
+        raise ValueError(f"the pre-collection has {n} rows, got g of shape {g.shape}")
     fitted = []
     for opt, method_id, state in zip(optimisers, method_ids, states, strict=True):
         if opt.pretrain is None:

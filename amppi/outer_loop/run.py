@@ -20,7 +20,7 @@ from amppi.checks import check_choice, check_int
 from amppi.envs.base import Task
 from amppi.optim.base import Optimiser
 from amppi.optim.batch import ask_batch, tell_batch
-from amppi.optim.pretraining import pretrain_states
+from amppi.optim.pretraining import pretrain_rows, pretrain_size, pretrain_states
 from amppi.outer_loop.objective import TASK_SIZES, EvalConfig, make_evaluate
 
 __all__ = [
@@ -78,20 +78,30 @@ class ChunkedRun(NamedTuple):
     """A run of Algorithm 3 in resumable chunks (pure functions; vmap them over seeds).
 
     Attributes:
-        init: ``init(key) -> (carry, history)``: the optimisers' initial states and,
+        init: ``init(key, pretrain_g=None) -> (carry, history)``: the optimisers' initial
+            states (fitted on the pre-collection where an optimiser asks for one) and,
             where there is an initial design, its ``design_size`` evaluations told to
             every optimiser; ``history`` holds those iterations, ``(methods, design_size, ...)``.
+            ``pretrain_g`` ``(pretrain_size,)``: the pre-collection's values from
+            ``collect``; ``None``: evaluated inside ``init``, in one batched call.
         advance: ``advance(carry, n) -> (carry, history)``: the next ``n`` (static)
             lock-step iterations as one ``lax.scan``; ``history`` is ``(methods, n q,
             ...)``, one row per evaluation (``q`` = the run's ``batch``).
         design_size: the iterations ``init`` covers (the same rows for every method).
         iterations: the run's total, ``design_size`` + the iterations left to ``advance``.
+        pretrain_size: the pre-collected evaluations ``init`` needs (0: none).
+        collect: ``collect(key, start, count) -> g``: ``(count,)`` the values of the
+            pre-collection's rows ``start, ..., start + count - 1``
+            (:func:`amppi.optim.pretraining.pretrain_rows`; ``start`` may be traced,
+            ``count`` is static), so that a long pre-collection can be checkpointed.
     """
 
-    init: Callable[[Array], tuple[RunCarry, RunResult]]
+    init: Callable[..., tuple[RunCarry, RunResult]]
     advance: Callable[[RunCarry, int], tuple[RunCarry, RunResult]]
     design_size: int
     iterations: int
+    pretrain_size: int = 0
+    collect: Callable[[Array, Array | int, int], Array] | None = None
 
 
 #: The ``initial_design`` rules of :func:`make_chunked_run`: ``uniform`` or ``worst``.
@@ -318,10 +328,14 @@ def make_chunked_run(
         )
         return jax.tree.map(lambda a: a[worst_index(evaluated.g)][None], evaluated)
 
-    def init(key: Array) -> tuple[RunCarry, RunResult]:
+    def collect(key: Array, start: Array | int, count: int) -> Array:
+        x, keys = pretrain_rows(key, dim, start, count)
+        return jax.vmap(evaluate_unit)(keys, x).g
+
+    def init(key: Array, pretrain_g: Array | None = None) -> tuple[RunCarry, RunResult]:
         carry = steps.start(key)
         # The pre-collected points of optimisers that fit their model once (the paper's
-        # GP-BO): evaluated in one batched call, not iterations of the run.
+        # GP-BO): not iterations of the run.
         states, _ = pretrain_states(
             key,
             optimisers,
@@ -329,6 +343,7 @@ def make_chunked_run(
             carry.states,
             lambda keys, x: jax.vmap(evaluate_unit)(keys, x).g,
             dim,
+            pretrain_g,
         )
         carry = carry._replace(states=states)
         m = len(optimisers)
@@ -366,7 +381,7 @@ def make_chunked_run(
         rows = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), history)  # (methods, n, q)
         return carry, jax.tree.map(lambda a: a.reshape(a.shape[0], n * batch, *a.shape[3:]), rows)
 
-    return ChunkedRun(init, advance, told_count, iterations)
+    return ChunkedRun(init, advance, told_count, iterations, pretrain_size(optimisers), collect)
 
 
 def make_run(*args, **kwargs) -> Callable[[Array], RunResult]:
