@@ -13,9 +13,8 @@ path in JAX: for link ``i`` with parent frame ``(p, R)``,
 with ``(b_i, B_i)`` the body's offset from its parent and ``J_i`` the rotation by
 ``q_i - q0_i`` about the joint axis (Rodrigues, ``J = c I + s [a]x + (1 - c) a a^T``).
 The fingers stay closed (their slide joints at 0) and are treated as part of link 7.
-The chain has seven links, so the loop over it is unrolled at trace time (measured
-on the CPU under ``vmap``, K = 500 x T = 30 configurations: a ``lax.scan`` over the
-links ran 2.6 times slower and compiled no faster).
+The chain has seven links, so the loop over it is unrolled at trace time (faster than
+a ``lax.scan`` over the links under ``vmap``; ``docs/panda_reach.md``).
 
 Points fixed on the links (the end-effector site, collision-sphere centres) are
 mapped to the world by one matrix product with a constant attachment matrix
