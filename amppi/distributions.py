@@ -145,7 +145,7 @@ def sample_theta(
     ``sampler = "jax"`` (the default): ``jax.random.gamma``, reparameterised (implicit
     reparameterisation; the rate enters as a scale, ``x / beta``).
     ``"marsaglia-tsang"``: :func:`standard_gamma_mt`, the same distribution exactly from
-    other random numbers, cheaper on a CPU (``benchmarks/RESULTS.md``), not
+    other random numbers, cheaper on a CPU (the timings are in ``benchmarks/``), not
     reparameterised.
 
     Args:

@@ -1,29 +1,18 @@
-"""Model predictive path integral control (MPPI) with per-rollout randomised physics.
+"""MPPI with per-rollout randomised physics (paper section 2.1, Eqs. 1-2; section 4.1, Eq. 5).
 
-Paper section 2.1, Eq. (2), and section 4.1, Eq. (5). At every control step MPPI
+One control step from the observed state ``s_t`` and the plan ``a*`` ``(T, A)``:
 
-1. draws ``K`` noise sequences ``eps_k`` of shape ``(T, A)`` with std ``sigma_eps``
-   and perturbs the nominal plan, ``v_k = clip(a* + eps_k, low, high)``; the noise is
-   then taken as ``eps_k = v_k - a*`` since the system can only execute bounded
-   actions;
-2. draws one model parameter vector per rollout, ``theta_k ~ Gamma(psi)`` (Eq. 5);
-3. rolls the model out, ``s_{t+i+1} = f(s_{t+i}, v_{k,i}, theta_k)`` for
-   ``i = 0..T-1``, and scores the states the steps produce, ``s_{t+1} ... s_{t+T}``
-   (Eq. (1), see :func:`rollout_cost`):
-   ``C_k = sum_{i=0}^{T-1} c(s_{t+i+1}, v_{k,i}, theta_k) + q(s_{t+T}, theta_k)``;
-   the observed state ``s_t`` is never scored (no action changes it) and the last
-   planned action is judged by the state it leads to, not by its penalty alone;
-4. weights the rollouts by Eq. (2),
-   ``w_k ∝ exp(-(1/lambda) (C_k + (lambda/sigma^2) sum_t a*_t · v_{k,t}))``,
-   and updates ``a* <- a* + sum_k w_k eps_k``.
+1. ``v_k = clip(a* + eps_k, low, high)``, ``eps_k ~ N(0, sigma_eps^2)`` ``(T, A)``,
+   ``k = 1..K``; the executed noise is ``v_k - a*``;
+2. ``theta_k ~ Gamma(psi)``, one model per rollout (Eq. 5);
+3. ``C_k`` by Eq. (1) on the rollout ``s_{t+i+1} = f(s_{t+i}, v_{k,i}, theta_k)``
+   (:func:`rollout_cost`);
+4. ``w_k`` by Eq. (2) (:func:`mppi_weights`), ``a* <- a* + sum_k w_k (v_k - a*)``.
 
-The first action of the plan goes to the system; the plan is shifted by one step
-(the last action repeated) to warm-start the next call. Rollouts with a non-finite
-cost get zero weight; if every rollout is non-finite, the previous plan is kept and
-``MPPIInfo.all_nonfinite`` says so.
-
-The controller drives any external system: ``step`` takes the observed true state
-and returns the action, so a plain Python loop around a foreign simulator can use it.
+The plan's first action is applied; the plan is shifted by one step, its last action
+repeated. Non-finite rollouts get zero weight; if none is finite the plan is kept
+(``MPPIInfo.all_nonfinite``). ``step`` takes the observed true state, so any external
+system can be driven by it.
 """
 
 from __future__ import annotations
@@ -67,18 +56,15 @@ class MPPIConfig:
         num_samples: K, rollouts per control step.
         horizon: T, steps per rollout.
         action_low, action_high: ``(A,)`` action bounds, ``low <= high``.
-        rollout_sharding: optional sharding of the ``(K, ...)`` rollout arrays
-            (noise, theta, costs) along K, e.g. :func:`amppi.multi_device.shard_rollouts`;
-            the Eq. (2) normalisation then reduces across devices. ``None``: no
-            constraint (one device, or whatever the caller's jit decides).
-        theta_sampler: how each rollout's theta is drawn from ``Gamma(psi)``
-            (:func:`~amppi.distributions.sample_theta`): ``"jax"`` (``jax.random.gamma``,
-            the default every reported run used) or ``"marsaglia-tsang"`` (the same
-            distribution exactly, from other random numbers; cheaper on a CPU).
+        rollout_sharding: optional sharding of the ``(K, ...)`` rollout arrays along
+            K (:func:`amppi.multi_device.shard_rollouts`); ``None``: no constraint.
+        theta_sampler: how theta is drawn from ``Gamma(psi)``
+            (:func:`~amppi.distributions.sample_theta`): ``"jax"`` or
+            ``"marsaglia-tsang"``.
 
     Raises:
         ValueError: naming the field, for sizes below 1, bounds of different lengths,
-            non-finite or with low above high, or an unknown ``theta_sampler``.
+            non-finite or with low > high, an unknown ``theta_sampler``.
 
     Example:
         >>> config = MPPIConfig(100, 15, action_low=[-2.0], action_high=[2.0])  # K, T
@@ -127,10 +113,8 @@ class MPPIConfig:
 
 
 class MPPIParams(NamedTuple):
-    """Traced hyper-parameters phi: temperature lambda > 0 and noise std sigma_eps > 0.
-
-    ``temperature`` is ``()``; ``noise_std`` is ``()`` or ``(A,)`` (one std per action
-    dimension). Both are traced, so a new phi never recompiles a jitted ``step``.
+    """Traced hyper-parameters phi: temperature lambda ``()`` and noise std sigma_eps
+    ``()`` or ``(A,)``, both > 0; a new phi never recompiles a jitted ``step``.
 
     Example:
         >>> params = MPPIParams.create(temperature=1.0, noise_std=[0.5, 2.0])
@@ -143,11 +127,10 @@ class MPPIParams(NamedTuple):
 
     @classmethod
     def create(cls, temperature: float, noise_std: float | Sequence[float]) -> MPPIParams:
-        """Validated constructor from concrete values (Python, before any jit).
+        """Validated constructor from concrete values.
 
         Raises:
-            ValueError: naming the field, for a temperature or a noise std that is not
-                finite and > 0.
+            ValueError: naming the field, for a value that is not finite and > 0.
         """
         t = float(temperature)
         if not (math.isfinite(t) and t > 0):
@@ -166,15 +149,9 @@ class MPPIState(NamedTuple):
 
 
 class MPPIInfo(NamedTuple):
-    """Diagnostics of one control step.
-
-    Attributes:
-        costs: ``(K,)`` rollout costs C_k (may be non-finite).
-        weights: ``(K,)`` Eq. (2) weights; zero for non-finite costs; sum to 1
-            unless ``all_nonfinite``.
-        num_nonfinite: ``()`` number of rollouts whose cost is not finite.
-        all_nonfinite: ``()`` True when no rollout was finite and the plan was kept.
-    """
+    """Diagnostics of one control step: ``costs`` ``(K,)`` C_k (may be non-finite),
+    ``weights`` ``(K,)`` (Eq. 2; sum to 1 unless ``all_nonfinite``), ``num_nonfinite``
+    ``()`` and ``all_nonfinite`` ``()`` (no finite rollout: the plan was kept)."""
 
     costs: Float[Array, " K"]
     weights: Float[Array, " K"]
@@ -183,36 +160,24 @@ class MPPIInfo(NamedTuple):
 
 
 class Draws(NamedTuple):
-    """The random numbers of one control step (steps 1 and 2 of the module docstring).
-
-    They depend on the key and psi only, not on the observed state or the plan, so a
-    real-time loop can draw them before the observation arrives
-    (:func:`amppi.control.realtime`, ``predraw=True``).
-
-    Attributes:
-        normals: ``(K, T, A)`` standard normals; the noise is ``sigma_eps * normals``.
-        thetas: ``(K, P)`` the rollouts' model parameters, ``theta_k ~ Gamma(psi)`` (Eq. 5).
-    """
+    """One step's random numbers (steps 1-2 above), a function of the key and psi only:
+    ``normals`` ``(K, T, A)`` (the noise is ``sigma_eps * normals``) and ``thetas``
+    ``(K, P)``, ``theta_k ~ Gamma(psi)`` (Eq. 5)."""
 
     normals: Float[Array, "K T A"]
     thetas: Float[Array, "K P"]
 
 
 class Controller(NamedTuple):
-    """An MPPI controller, built by :func:`mppi`: pure, jittable functions.
-
-    ``step(key, ...)`` is ``step_with(draw(key, psi), ...)``: the same program, split
-    where the random numbers end.
+    """An MPPI controller (:func:`mppi`): pure, jittable functions.
 
     Attributes:
-        init: ``init(key) -> MPPIState``, the first plan ``(T, A)`` (zero action,
-            clipped into the bounds).
-        step: ``step(key, cstate, state, params, psi) -> (action, cstate, info)``: one
-            control step from the observed ``state``, the action ``(A,)``, the shifted
-            plan and :class:`MPPIInfo`.
-        draw: ``draw(key, psi) -> Draws``, the step's random numbers.
-        step_with: ``step_with(draws, cstate, state, params) -> (action, cstate, info)``,
-            the step from given :class:`Draws`.
+        init: ``init(key) -> MPPIState``, the plan of zero actions clipped into bounds.
+        step: ``step(key, cstate, state, params, psi) -> (action (A,), cstate, info)``,
+            one control step from the observed ``state``;
+            ``= step_with(draw(key, psi), cstate, state, params)``.
+        draw: ``draw(key, psi) -> Draws``.
+        step_with: ``step_with(draws, cstate, state, params)``, the step from given draws.
     """
 
     init: Callable[[Array], MPPIState]
@@ -233,18 +198,16 @@ def mppi_weights(
     perturbed: Float[Array, "K T A"],
     params: MPPIParams,
 ) -> Float[Array, " K"]:
-    """Eq. (2): ``w_k ∝ exp(-(C_k + (lambda/sigma^2) sum_t a*_t · v_{k,t}) / lambda)``.
-
-    Non-finite costs get zero weight. If no cost is finite, every weight is zero.
+    """Eq. (2): ``w_k ∝ exp(-(C_k + lambda sum_t a*_t · v_{k,t} / sigma^2) / lambda)``.
 
     Args:
-        costs: ``(K,)`` rollout costs.
-        nominal: ``(T, A)`` the plan a* the samples were drawn around.
+        costs: ``(K,)`` rollout costs C_k.
+        nominal: ``(T, A)`` the plan a*.
         perturbed: ``(K, T, A)`` the executed (clipped) sequences v_k.
-        params: temperature lambda and noise std sigma_eps (scalar or ``(A,)``).
+        params: lambda and sigma_eps (``()`` or ``(A,)``).
 
     Returns:
-        ``(K,)`` weights.
+        ``(K,)`` weights summing to 1; zero for non-finite costs, all zero if none is.
     """
     inverse_variance = jnp.broadcast_to(1.0 / params.noise_std**2, nominal.shape[-1:])
     action_term = jnp.einsum("ta,kta->k", nominal * inverse_variance, perturbed)
@@ -265,33 +228,24 @@ def rollout_cost(
     theta: Array,
     terminal_cost: TerminalCost | None = None,
 ) -> Float[Array, ""]:
-    """Eq. (1): the cost C of one rollout, scored on the states after each step.
+    """Eq. (1): one rollout's cost, each action scored with the state it leads to.
 
-    From ``s_t = state`` the model steps ``s_{t+i+1} = dynamics(s_{t+i}, a_i, theta)``
-    for ``i = 0..T-1`` and
-
-    ``C = sum_{i=0}^{T-1} running_cost(s_{t+i+1}, a_i, theta) + terminal_cost(s_{t+T}, theta)``.
-
-    Each running cost pairs the state a step produces with the action that produced
-    it, so an action penalty inside ``running_cost`` (gym's ``reward(state, action)``
-    convention, which the tasks' ``-reward`` follows) still charges every action,
-    the last one included, while the state it reaches is scored too. Eq. (1)'s
-    ``sum_{i=1}^{T-1} c(s_{t+i}) + q(s_{t+T})`` is this with ``c`` on ``s_{t+1} ..
-    s_{t+T-1}`` and ``q = running_cost(s_{t+T}, a_{T-1}) + terminal_cost(s_{t+T})``;
-    ``s_t`` is not scored (Eq. (1)'s sum starts at ``i = 1``; no planned action changes
-    it). Without a terminal cost (``None``) q is the running cost alone.
+    With ``s_{t+i+1} = dynamics(s_{t+i}, a_i, theta)``,
+    ``C = sum_{i=0}^{T-1} running_cost(s_{t+i+1}, a_i, theta) + terminal_cost(s_{t+T}, theta)``:
+    Eq. (1)'s ``c`` on ``s_{t+1} .. s_{t+T-1}`` and its ``q`` the running plus the
+    terminal cost on ``s_{t+T}``; ``s_t`` is not scored. An action penalty in
+    ``running_cost`` (gym's ``-reward(state, action)``) thus charges every action.
 
     Args:
         dynamics: ``dynamics(state, action, theta) -> next_state``.
-        running_cost: ``running_cost(state, action, theta) -> ()``, here evaluated on
-            the state *after* ``action`` was taken.
+        running_cost: ``running_cost(state, action, theta) -> ()``.
         state: the start state ``s_t`` (any pytree the dynamics accept).
-        actions: ``(T, A)`` the action sequence ``a_0 .. a_{T-1}``.
-        theta: ``(P,)`` model parameters of this rollout.
-        terminal_cost: optional ``terminal_cost(state, theta) -> ()``, added on ``s_{t+T}``.
+        actions: ``(T, A)`` the actions ``a_0 .. a_{T-1}``.
+        theta: ``(P,)`` this rollout's model parameters.
+        terminal_cost: optional ``terminal_cost(state, theta) -> ()``; ``None`` adds 0.
 
     Returns:
-        ``()`` the rollout cost; non-finite if any term is.
+        ``()`` the cost; non-finite if any term is.
     """
 
     def one_step(s, a):
@@ -325,19 +279,16 @@ def check_model(
     action: Any,
     theta: Any,
 ) -> None:
-    """Trace the model once on shapes (``jax.eval_shape``): ``dynamics`` must return a
-    state of the structure, shapes and dtypes it is given (the rollout's scan carries
-    it), the costs a scalar.
+    """Check the model on shapes (``jax.eval_shape``): ``dynamics`` keeps the state's
+    structure, shapes and dtypes; each cost is a scalar.
 
     Args:
-        state: a state, or its ``jax.ShapeDtypeStruct`` leaves.
-        action: ``(A,)`` an action (or its shape and dtype).
-        theta: ``(P,)`` a model parameter vector (or its shape and dtype).
+        state, action, theta: a state, an ``(A,)`` action and a ``(P,)`` theta, or their
+            ``jax.ShapeDtypeStruct`` leaves.
 
     Raises:
-        TypeError: naming the function and the shapes, for a function that fails on
-            these shapes, a ``dynamics`` that changes the state's shapes, or a cost
-            that is not of shape ``()``.
+        TypeError: naming the function and the shapes, for a function that fails on them,
+            a ``dynamics`` that changes the state's shapes or a cost not of shape ``()``.
     """
     where = f"state {_shapes(state)}, action {_shapes(action)}, theta {_shapes(theta)}"
 
@@ -377,35 +328,26 @@ def mppi(
     config: MPPIConfig,
     terminal_cost: TerminalCost | None = None,
 ) -> Controller:
-    """Build an MPPI controller from a model.
+    """Build an MPPI controller from a model (module docstring; Eqs. 1, 2 and 5).
 
     Args:
-        dynamics: ``dynamics(state, action, theta) -> next_state``, the model used
-            inside the rollouts; ``theta`` is ``(P,)``, one draw per rollout.
-        running_cost: ``running_cost(state, action, theta) -> ()``, the instant
-            cost c, evaluated on the state ``action`` leads to (``s_{t+1} .. s_{t+T}``,
-            Eq. (1); see :func:`rollout_cost`). A gym-style ``-reward(state, action,
-            theta)`` keeps its action penalty on every planned action.
+        dynamics: ``dynamics(state, action, theta) -> next_state``, the rollouts'
+            model, ``theta`` ``(P,)`` one draw per rollout.
+        running_cost: ``running_cost(state, action, theta) -> ()``, Eq. (1)'s c on the
+            state the action leads to (:func:`rollout_cost`).
         config: static sizes and action bounds.
-        terminal_cost: optional ``terminal_cost(state, theta) -> ()``, Eq. (1)'s q,
-            added on the last state ``s_{t+T}``; ``None`` adds nothing.
+        terminal_cost: optional ``terminal_cost(state, theta) -> ()``, added to Eq. (1)'s
+            q on ``s_{t+T}``.
 
     Returns:
-        A :class:`Controller`. ``step(key, cstate, state, params, psi)`` takes the
-        PRNG key, the controller state, the observed true system state, phi as
-        :class:`MPPIParams` and psi as :class:`GammaParams`; it returns the action
-        ``(A,)`` to apply, the next controller state and :class:`MPPIInfo`.
+        A :class:`Controller`: ``step(key, cstate, state, params, psi)`` with phi as
+        :class:`MPPIParams` and psi as :class:`GammaParams` returns the action ``(A,)``,
+        the next controller state and :class:`MPPIInfo`. The first trace of a state's
+        shapes runs :func:`check_model` (a ``TypeError`` for a malformed model).
+        :func:`amppi.outer_loop.make_controller` builds one from a Task.
 
-    :func:`amppi.outer_loop.make_controller` builds the same from a :class:`~amppi.envs.Task`.
+    Example (the pendulum, its rod length ``theta = (l,)`` uncertain)::
 
-    The first trace of ``step`` for a state of new shapes checks the model on those
-    shapes (:func:`check_model`): a ``dynamics`` that changes the state's shape, or a
-    cost that is not a scalar, raises a ``TypeError`` naming the function and the
-    shapes instead of failing deep inside the rollout's scan.
-
-    Example (the pendulum's model, its rod length ``theta = (l,)`` uncertain)::
-
-        import jax, jax.numpy as jnp
         from amppi.control import MPPIConfig, MPPIParams, mppi
         from amppi.distributions import GammaParams
         from amppi.envs import make
@@ -413,13 +355,12 @@ def mppi(
         env = make("pendulum").env
         config = MPPIConfig(num_samples=100, horizon=15, action_low=[-2.0], action_high=[2.0])
         ctrl = mppi(env.step, lambda s, a, th: -env.reward(s, a, th), config)
-        step = jax.jit(ctrl.step)  # compiled once; new params and psi do not recompile
-        cstate = ctrl.init(jax.random.key(0))
+        step = jax.jit(ctrl.step)  # new params and psi do not recompile
         params = MPPIParams.create(temperature=1.0, noise_std=2.0)
-        psi = GammaParams.create(mean=[1.0], std=[0.05])  # theta_k ~ Gamma (Eq. 5)
-        state = jnp.array([jnp.pi, 0.0])  # observed (th, thdot)
-        action, cstate, info = step(jax.random.key(1), cstate, state, params, psi)
-        action.shape, cstate.nominal.shape, info.weights.shape  # (1,), (15, 1), (100,)
+        psi = GammaParams.create(mean=[1.0], std=[0.05])
+        action, cstate, info = step(
+            jax.random.key(1), ctrl.init(jax.random.key(0)), jnp.array([jnp.pi, 0.0]), params, psi
+        )  # (1,), plan (15, 1), weights (100,)
     """
     low = jnp.asarray(config.action_low)
     high = jnp.asarray(config.action_high)

@@ -33,13 +33,11 @@ holds the next step's draws: :meth:`RealtimeController.step` runs the step from 
 fetches the action, and only then dispatches a second compiled program that draws for
 the step after. JAX dispatches it asynchronously, so it runs while the caller applies the
 action and waits for the next observation, and the time from observation to action no
-longer contains the draws (on the pendulum at K = 1000, T = 15, about half of a step on a
-CPU, ``benchmarks/RESULTS.md``). It pays off where the loop leaves that much time between
-steps (the caller applying the action or stepping a simulator, a fixed control rate);
-called back to back with nothing at all in between, the next step waits for the draws
-and is about as fast as without it, never slower in our measurements. The keys are split
-as without it, so both give the same actions; ``predraw=False`` compiles the one
-program that draws inside the step.
+longer contains the draws. It pays off where the loop leaves time between steps (the
+caller applying the action or stepping a simulator, a fixed control rate); called back
+to back, the next step waits for the draws (the timings are in ``benchmarks/``). The
+keys are split as without it, so both give the same actions; ``predraw=False`` compiles
+the one program that draws inside the step.
 """
 
 from __future__ import annotations
