@@ -160,7 +160,7 @@ def fit_forest(
     trees, depth, width = config.num_trees, config.depth, 2 ** (config.depth - 1)
     boot_key, split_key = jax.random.split(key)
     boot = jax.random.uniform(boot_key, (trees, n), x.dtype)
-    # Drawn flat: threefry on a rank-5 shape compiles for ~25 s on the CPU, flat in 0.3 s.
+    # Drawn flat: threefry on a rank-5 shape compiles far slower on the CPU than flat.
     shape = (trees, depth, 2, width, config.num_candidates)
     splits = jax.random.uniform(split_key, (math.prod(shape),), x.dtype).reshape(shape)
     feature, threshold, leaf = jax.vmap(lambda b, s: _fit_tree(config, x, z, mask, b, s))(

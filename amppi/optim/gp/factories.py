@@ -173,7 +173,7 @@ _MAP_DOC = """with MAP hyper-parameters, Optuna's acquisition search and a quadr
 
     - ``hyperparameters = "online"``: the hyper-parameters are refitted at every ask on
       the run's own data, with no pre-collected points (the protocol the options below
-      were measured with; the paper's fits once on 400 pre-collected points);
+      were chosen under; the paper's fits once on 400 pre-collected points);
     - ``hyper_prior = "informative"``: the hyper-parameters maximise the marginal
       likelihood times :func:`~amppi.optim.gp.hyperparameters.log_prior`'s weak priors (MAP, as
       Optuna's ``GPSampler`` fits) instead of the likelihood alone (the paper's ML-II);
@@ -187,7 +187,7 @@ _MAP_DOC = """with MAP hyper-parameters, Optuna's acquisition search and a quadr
     The kernel and the acquisition (SE kernel, UCB with ``delta = 3``) stay the paper's.
 
     The defaults were chosen on the synthetic benchmarks only, never on the sweep's
-    Figure 3 (:data:`~amppi.optim.gp.options.MAP_OPTIONS`, ``docs/gp_options.md``).
+    Figure 3 (:data:`~amppi.optim.gp.options.MAP_OPTIONS`, ``docs/provenance.md``).
     """
 
 

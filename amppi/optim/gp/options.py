@@ -7,7 +7,7 @@ and :class:`GPHeteroOptions` add their own. The factories
 Defaults are the paper's model (squared exponential, maximum marginal likelihood on 400
 pre-collected points, UCB with ``delta = 3``) and search budgets checked on the synthetic
 benchmarks (``benchmarks/optimisers.py``), never on the sweep's Figure 3;
-``docs/gp_options.md`` says how each alternative measured.
+``docs/provenance.md`` says how each alternative was chosen.
 """
 
 from __future__ import annotations
@@ -173,7 +173,7 @@ class GPHeteroOptions(GPOptions):
 
 
 #: The options the ``-map`` variants change (:func:`~amppi.optim.gp.factories.map_variant`),
-#: chosen on the synthetic benchmarks (``docs/gp_options.md``), never on the sweep's Figure 3.
+#: chosen on the synthetic benchmarks (``docs/provenance.md``), never on the sweep's Figure 3.
 MAP_OPTIONS = {
     "hyperparameters": "online",
     "hyper_prior": "informative",
