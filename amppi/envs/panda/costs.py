@@ -39,7 +39,7 @@ released (Bhardwaj et al. 2021; NVlabs/storm, ``content/configs/mpc/franka_reach
   and ``+-max_joint_accel``: ``x_low' = x_low + 0.1 (x_high - x_low) / 2`` and likewise
   ``x_high'``; ``w_bound = 100`` per unit of the Euclidean norm of the violations.
 - stop: STORM charges, at step ``t`` of its 30-state rollout, the velocity beyond what a
-  deceleration of ``a_stop = 0.5`` rad/s^2 removes in the rollout time left, ``R_t``
+  deceleration ``a_stop`` of 0.5 rad/s^2 removes in the rollout time left, ``R_t``
   (:func:`storm_remaining_times`), ``w_stop = 100``. Our reward does not know a state's
   place in a rollout, so it charges the mean of STORM's cost over its 30 places, a fixed
   function of the velocity.
