@@ -6,7 +6,8 @@ before JAX's first computation.
 ``amppi.tune(system, methods, ...)`` runs that tuning on one system in one call
 (:func:`amppi.tuning.tune`; its result types live in :mod:`amppi.tuning`);
 ``amppi.tune_host(evaluate, system, methods, ...)`` tunes where g is a Python function
-(a simulator JAX cannot trace). They are imported on first use, so ``import amppi`` stays cheap.
+(a simulator JAX cannot trace). They are imported on first use (PEP 562), so
+``import amppi`` and ``import amppi.<light module>`` do not import JAX.
 """
 
 from amppi.workarounds import xla_flags as _xla_flags
@@ -21,6 +22,7 @@ __all__ = ["__version__", "tune", "tune_host"]
 
 
 def __getattr__(name: str):
+    # each lazy name is imported here by name, so tests/test_public_api.py finds its source
     if name == "tune":
         from amppi.tuning import tune
 
@@ -30,3 +32,7 @@ def __getattr__(name: str):
 
         return tune_host
     raise AttributeError(f"module 'amppi' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

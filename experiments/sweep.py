@@ -1,11 +1,15 @@
-"""``python -m experiments.sweep`` from a checkout: :mod:`amppi.study.sweep`
-(installed: ``amppi-sweep``). Imported, this name is that module."""
+"""``python -m experiments.sweep`` from a checkout: :func:`amppi.study.arguments.main`,
+which answers ``--help`` and bad arguments before JAX is imported and then runs
+:mod:`amppi.study.sweep` (installed: ``amppi-sweep``). Imported, this name is
+:mod:`amppi.study.sweep`."""
 
 import sys
 
-from amppi.study import sweep
-
 if __name__ == "__main__":
-    sweep.main()
+    from amppi.study import arguments
+
+    arguments.main()
 else:
+    from amppi.study import sweep
+
     sys.modules[__name__] = sweep

@@ -1,57 +1,132 @@
 """The sweep's command line: one flag per :class:`~amppi.study.config.SweepConfig`
-field (:data:`FLAGS`, with its help) and :func:`parse_args`.
+field (:data:`FLAGS`, with its help), :func:`parse_args`, and the ``amppi-sweep`` /
+``python -m experiments.sweep`` entry :func:`main`.
 
-The defaults are the dataclass's, and ``--help`` shows each; a config that does not
-validate becomes argparse's exit status 2 with the ``ValueError``'s message.
+This module imports neither JAX nor the library's compute modules: ``--help`` and every
+error argparse finds (an unknown flag, a value of the wrong type, a choice not offered)
+answer at once. The names and defaults ``--help`` shows are restated here
+(:data:`SYSTEMS`, :data:`METHODS`, :data:`EXECUTORS`, :data:`INITIAL_DESIGNS`,
+:data:`DEFAULTS`), equal to the library's (``amppi.envs.NAMES``,
+``amppi.optim.registry.NAMES``, ``amppi.study.executors.NAMES``,
+``amppi.outer_loop.INITIAL_DESIGNS``, SweepConfig's field defaults), which
+``tests/experiments/test_entry_points.py`` checks. Building the
+:class:`~amppi.study.config.SweepConfig` (which validates the rest, building every
+optimiser for every system) imports the library.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import ast
+import sys
+from typing import TYPE_CHECKING
 
-from amppi import envs
-from amppi.optim import registry as optim
-from amppi.outer_loop import INITIAL_DESIGNS
-from amppi.study import executors
-from amppi.study.config import DEFAULT_METHODS, EXIT_TIME_BUDGET, SweepConfig
+from amppi.defaults import NUM_INITIAL
 from amppi.study.programs import program
 
-__all__ = ["FLAGS", "parse_args", "parse_option"]
+if TYPE_CHECKING:
+    from amppi.study.config import SweepConfig
+
+__all__ = [
+    "DEFAULTS",
+    "EXECUTORS",
+    "FLAGS",
+    "INITIAL_DESIGNS",
+    "METHODS",
+    "SYSTEMS",
+    "check_args",
+    "main",
+    "parse_args",
+    "parse_option",
+]
+
+#: ``amppi.envs.NAMES``: the systems ``--systems`` may name.
+SYSTEMS = ("pendulum", "half_cheetah", "fetch_reach", "panda_reach")
+#: ``amppi.optim.registry.NAMES``: the optimisers ``--methods`` may name, in its order.
+METHODS = (
+    "random",
+    "bore-mlp",
+    "bore-rf",
+    "gp-homo",
+    "gp-hetero",
+    "tpe",
+    "cmaes",
+    "bore-mlp-local",
+    "bore-rf-cap",
+    "gp-homo-map",
+    "gp-hetero-map",
+)
+#: ``amppi.study.executors.NAMES``.
+EXECUTORS = ("local", "ray")
+#: ``amppi.outer_loop.INITIAL_DESIGNS``.
+INITIAL_DESIGNS = ("uniform", "worst")
+#: ``amppi.study.config.EXIT_TIME_BUDGET``: the exit status of a sweep stopped by its budget.
+_EXIT_TIME_BUDGET = 3
+
+#: Each SweepConfig field's default, by field name (``amppi.study.config.SweepConfig``'s).
+DEFAULTS: dict[str, object] = {
+    "systems": ("pendulum",),
+    "methods": ("random", "bore-mlp"),
+    "seeds": 2,
+    "iterations": 10,
+    "num_episodes": 10,
+    "num_samples": None,
+    "horizon": None,
+    "episode_length": None,
+    "out": "runs/default",
+    "options": (),
+    "system_options": (),
+    "progress": True,
+    "executor": "local",
+    "address": None,
+    "stall_timeout": 900.0,
+    "chunk_iterations": 5,
+    "time_budget": None,
+    "num_initial": NUM_INITIAL,
+    "initial_design": "uniform",
+    "batch": 1,
+}
 
 
 def _names(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in text.split(",") if part.strip())
 
 
+def _option_value(text: str) -> object:
+    """``amppi.optim.registry.option_value``: a Python literal where ``text`` reads as
+    one, else the text itself."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
 def parse_option(text: str) -> tuple[str, str, object]:
-    """``--set METHOD.KEY=VALUE`` as ``(method, key, value)``, the value a Python literal
-    where it reads as one (:func:`amppi.optim.registry.option_value`)."""
     """``--set METHOD.KEY=VALUE`` as ``(method, key, value)``, the value a Python literal
     where it reads as one (:func:`amppi.optim.registry.option_value`)."""
     head, sep, value = text.partition("=")
     method, dot, key = head.partition(".")
     if not (sep and dot and method and key):
         raise argparse.ArgumentTypeError(f"expected METHOD.KEY=VALUE, got {text!r}")
-    return method, key, optim.option_value(value)
+    return method, key, _option_value(value)
 
 
 #: ``(flag, argparse keywords)``: one row per SweepConfig field, in --help's order; a row
-#: without a default takes the dataclass's.
+#: without a default takes :data:`DEFAULTS`'.
 FLAGS: tuple[tuple[str, dict], ...] = (
     (
         "--systems",
         dict(
             type=_names,
-            help=f"comma-separated systems, from: {', '.join(envs.NAMES)} (default: pendulum)",
+            help=f"comma-separated systems, from: {', '.join(SYSTEMS)} (default: pendulum)",
         ),
     ),
     (
         "--methods",
         dict(
             type=_names,
-            help=f"comma-separated optimisers, from: {', '.join(optim.NAMES)} "
-            f"(default: {','.join(DEFAULT_METHODS)}); 'all' selects every one",
+            help=f"comma-separated optimisers, from: {', '.join(METHODS)} "
+            f"(default: {','.join(DEFAULTS['methods'])}); 'all' selects every one",
         ),
     ),
     ("--seeds", dict(type=int, help="number of seeds, run as seeds 0..N-1 (default: %(default)s)")),
@@ -111,7 +186,7 @@ FLAGS: tuple[tuple[str, dict], ...] = (
     (
         "--executor",
         dict(
-            choices=executors.NAMES,
+            choices=EXECUTORS,
             help="local: run here, sharded over this host's devices; ray: one task per cell on "
             "a Ray cluster (default: %(default)s)",
         ),
@@ -172,7 +247,7 @@ FLAGS: tuple[tuple[str, dict], ...] = (
             type=float,
             metavar="SECONDS",
             help="stop cleanly after the last chunk that fits in this many seconds (estimated "
-            f"from the chunks so far), with exit status {EXIT_TIME_BUDGET}; rerun the same "
+            f"from the chunks so far), with exit status {_EXIT_TIME_BUDGET}; rerun the same "
             "command to resume (default: no budget)",
         ),
     ),
@@ -187,11 +262,8 @@ FLAGS: tuple[tuple[str, dict], ...] = (
 
 
 def _defaults() -> dict:
-    """Each SweepConfig field's default, without building (and so validating) a config."""
-    return {
-        f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        for f in dataclasses.fields(SweepConfig)
-    }
+    """Each SweepConfig field's default (:data:`DEFAULTS`), a fresh dict."""
+    return dict(DEFAULTS)
 
 
 def _help_with_default(keywords: dict, default: object) -> dict:
@@ -208,22 +280,40 @@ def _help_with_default(keywords: dict, default: object) -> dict:
     return {**keywords, "help": f"{text} (default: %(default)s)"}
 
 
-def parse_args(argv: list[str] | None = None) -> SweepConfig:
-    """Parse the command line into a validated :class:`SweepConfig` (exit 2 on bad input)."""
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=program("sweep"),
         description="Tune MPPI's temperature, noise and Gamma model distribution with each "
         "optimiser on the paper's systems (Algorithm 3), and write results, Figure 3, Table 2 "
         "and their statistics.",
     )
-    defaults = _defaults()
     for flag, keywords in FLAGS:
         dest = keywords.get("dest", flag[2:].replace("-", "_"))
-        default = keywords.get("default", defaults[dest])
+        default = keywords.get("default", DEFAULTS[dest])
         parser.add_argument(flag, **{"default": default, **_help_with_default(keywords, default)})
+    return parser
+
+
+def _read(argv: list[str] | None) -> tuple[argparse.ArgumentParser, argparse.Namespace]:
+    parser = _parser()
     args = parser.parse_args(argv)
     if args.methods == ("all",):
-        args.methods = optim.NAMES
+        args.methods = METHODS
+    return parser, args
+
+
+def check_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line as argparse reads it, without importing JAX: ``--help`` prints
+    and exits 0; an unknown flag, a badly typed value or a choice not offered prints
+    usage and exits 2. The values are not validated further (:func:`parse_args` does)."""
+    return _read(argv)[1]
+
+
+def parse_args(argv: list[str] | None = None) -> SweepConfig:
+    """Parse the command line into a validated :class:`SweepConfig` (exit 2 on bad input)."""
+    parser, args = _read(argv)
+    from amppi.study.config import SweepConfig  # imports the library, and JAX
+
     try:
         return SweepConfig(
             **{
@@ -234,3 +324,14 @@ def parse_args(argv: list[str] | None = None) -> SweepConfig:
         )
     except ValueError as error:
         parser.error(str(error))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``amppi-sweep`` / ``python -m experiments.sweep``: :func:`amppi.study.sweep.main`,
+    with ``--help`` and argparse's errors (:func:`check_args`) answered before JAX and
+    the sweep's modules are imported."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    check_args(argv)
+    from amppi.study import sweep
+
+    sweep.main(argv)
