@@ -90,6 +90,7 @@ from amppi.study import (  # noqa: E402
     cell_groups,
     checkpoint,
     executors,
+    pre_collection,
     report,
     resume,
     watchdog,
@@ -340,18 +341,23 @@ def _write_cells(
                 )
 
 
-def _start(chunks, mesh, keys, count: int, progress: Progress, save: Callable) -> tuple:
+def _start(
+    chunks, mesh, keys, count: int, progress: Progress, save: Callable, pretrain_g=None
+) -> tuple:
     """A fresh group: compile ``init``, evaluate the shared initial design, checkpoint it.
 
-    ``keys`` are the sharded (possibly padded) seed keys, of which ``count`` are real.
+    ``keys`` are the sharded (possibly padded) seed keys, of which ``count`` are real;
+    ``pretrain_g`` ``(count, pretrain_size)``, the pre-collection's values
+    (:mod:`amppi.study.pre_collection`), or ``None`` where no optimiser asks for one.
 
     Returns:
         ``(carry, host history, elapsed seconds per iteration)``.
     """
+    args = (keys,) if pretrain_g is None else (keys, multi_device.shard_batch(pretrain_g, mesh))
     with progress.compiling():
-        init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(keys).compile()
+        init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(*args).compile()
     progress.run_clock()
-    carry, design = init(keys)
+    carry, design = init(*args)
     history = _host(design, count)
     progress(np.arange(chunks.design_size), history.g)
     elapsed = progress.finished[: chunks.design_size].copy()
@@ -415,7 +421,33 @@ def run_group(
         )
 
     if manifest is None:
-        carry, history, elapsed = _start(chunks, mesh, keys, len(seeds), progress, save)
+        pretrain_g = None
+        if chunks.pretrain_size:
+            pretrain_path = pre_collection.path_for(path)
+
+            def check(where: str, estimate_s: float | None) -> None:
+                budget.stop.check(where)
+                if not budget.allows(estimate_s):
+                    raise TimeBudgetReached(where)
+                budget.ran_a_chunk = True
+
+            pretrain_g = jnp.asarray(
+                pre_collection.collect(
+                    chunks.collect,
+                    chunks.pretrain_size,
+                    mesh,
+                    keys,
+                    len(seeds),
+                    pretrain_path,
+                    {k: record[k] for k in ("settings", "methods", "seeds", "code")},
+                    pre_collection.chunk_rows(len(methods), config.batch, config.chunk_iterations),
+                    check,
+                    group.name or group.system,
+                )
+            )
+        carry, history, elapsed = _start(chunks, mesh, keys, len(seeds), progress, save, pretrain_g)
+        if chunks.pretrain_size:
+            pretrain_path.unlink(missing_ok=True)  # the fitted states are in the checkpoint
         resumed_at = 0.0
         budget.ran_a_chunk |= chunks.design_size > 0
     else:
