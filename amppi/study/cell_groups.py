@@ -21,7 +21,6 @@ from amppi.records import rows as result_rows
 __all__ = ["GROUPINGS", "Group", "Planned", "cells", "plan_groups", "task"]
 
 #: How unfinished cells are batched into runs: a system's, a method's, or one cell each.
-#: How unfinished cells are batched into runs: a system's, a method's, or one cell each.
 GROUPINGS = ("system", "method", "cell")
 
 
@@ -75,7 +74,14 @@ def cells(config: Planned) -> list[tuple[str, str, int]]:
 
 def plan_groups(config: Planned, out_dir: Path, grouping: str = "system") -> list[Group]:
     """The unfinished cells, grouped: ``system`` (all of a system's cells in one call),
-    ``method`` (one call per system and method) or ``cell`` (one call per cell)."""
+    ``method`` (one call per system and method) or ``cell`` (one call per cell).
+
+    A group's width is fixed by its grouping, not by how many of its cells are left: a
+    ``system`` group runs every method and seed of the sweep, a ``method`` group every
+    seed of its method, so that a recomputed cell (its file deleted, or seeds added) is
+    bit for bit the one an uninterrupted sweep computes (XLA's batched reductions may
+    round differently at another vmapped width). Only ``cells`` are written.
+    """
     if grouping not in GROUPINGS:
         raise ValueError(f"grouping must be 'system', 'method' or 'cell', got {grouping!r}")
     groups = []
@@ -92,9 +98,15 @@ def plan_groups(config: Planned, out_dir: Path, grouping: str = "system") -> lis
             parts = [([c for c in missing if c[0] == m], f"{system}/{m}") for m in config.methods]
         else:
             parts = [(missing, system)]
+        every_seed = tuple(range(config.seeds))
         for part, name in parts:
-            if part:
-                methods = tuple(m for m in config.methods if any(c[0] == m for c in part))
-                seeds = tuple(sorted({seed for _, seed in part}))
-                groups.append(Group(system, methods, seeds, tuple(part), name))
+            if not part:
+                continue
+            if grouping == "cell":
+                methods, seeds = (part[0][0],), (part[0][1],)
+            elif grouping == "method":
+                methods, seeds = (part[0][0],), every_seed
+            else:
+                methods, seeds = tuple(config.methods), every_seed
+            groups.append(Group(system, methods, seeds, tuple(part), name))
     return groups

@@ -24,17 +24,17 @@ def test_cells_are_every_system_method_and_seed_in_results_order(config):
     ]
 
 
-def test_groups_hold_only_the_unfinished_cells(config, tmp_path):
+def test_groups_write_only_the_unfinished_cells_at_their_grouping_s_full_width(config, tmp_path):
     finish(tmp_path, "pendulum", "random", 1)
     finish(tmp_path, "pendulum", "cmaes", 0)
     finish(tmp_path, "pendulum", "cmaes", 1)
     missing = (("random", 0), ("random", 2), ("cmaes", 2))
     assert plan_groups(config, tmp_path) == [
-        Group("pendulum", ("random", "cmaes"), (0, 2), missing, "pendulum")
+        Group("pendulum", ("random", "cmaes"), (0, 1, 2), missing, "pendulum")
     ]
     assert plan_groups(config, tmp_path, "method") == [
-        Group("pendulum", ("random",), (0, 2), missing[:2], "pendulum/random"),
-        Group("pendulum", ("cmaes",), (2,), missing[2:], "pendulum/cmaes"),
+        Group("pendulum", ("random",), (0, 1, 2), missing[:2], "pendulum/random"),
+        Group("pendulum", ("cmaes",), (0, 1, 2), missing[2:], "pendulum/cmaes"),
     ]
     by_cell = plan_groups(config, tmp_path, "cell")
     assert [(g.methods, g.seeds, g.name) for g in by_cell] == [

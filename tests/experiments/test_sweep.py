@@ -160,3 +160,13 @@ def test_the_closing_summary_names_the_folder_and_each_method_s_best_g():
     assert text[0].startswith("results in runs/x: results.csv, ")
     assert text[1] == "  pendulum random: best g -3 (mean of each seed's best -3.5 over 2 seeds)"
     assert text[2] == "  pendulum bore-mlp: no finite g"
+
+
+def test_a_recomputed_cell_equals_its_original_bit_for_bit(tmp_path):
+    """Deleting a cell (as the errors advise) recomputes it at the sweep's full width, so
+    a model-based method's rows do not change with which cells are left."""
+    config = SweepConfig(**{**TINY, "methods": ("random", "bore-mlp")}, out=str(tmp_path))
+    rows = run_sweep(config)
+    for method, seed in (("bore-mlp", 1), ("random", 1)):
+        result_rows.cell_path(tmp_path, "pendulum", method, seed).unlink()
+    assert without_time(run_sweep(config)) == without_time(rows)
