@@ -48,6 +48,9 @@ class _RunSpec:
     task: Task  # placeholders where values are traced (_static_part)
     plan: RunPlan
     config: EvalConfig
+    # Progress from inside the scan, per iteration (a host callback, which keeps the
+    # program out of JAX's persistent compilation cache); False: per chunk, from here.
+    per_iteration: bool = True
 
 
 class _Compiled:
@@ -68,7 +71,8 @@ class _Compiled:
         spec = self.spec
         fields = {f: getattr(spec.task, f) for f in Task.__dataclass_fields__}
         task = _TracedTask(**fields | {"true_theta": values.true_theta}, values=values)
-        return spec.plan.chunked_run(task, spec.config, self._on_iteration)
+        on_iteration = self._on_iteration if spec.per_iteration else None
+        return spec.plan.chunked_run(task, spec.config, on_iteration)
 
     def _init(self, values: _Values, keys: Array):
         return jax.vmap(self.chunks(values).init)(keys)
@@ -157,6 +161,9 @@ def tune(
             iteration). ``1``: Algorithm 3, one candidate per iteration.
         progress: report on stderr (:class:`~amppi.tuning.progress.Progress`): a line
             while compiling, a bar of iterations with the best g, one final line.
+            ``False`` also leaves the host callback that reports each iteration out of
+            the compiled programs, so that JAX's persistent compilation cache (which
+            keeps no program with a host callback) can serve them to a later process.
         out: a folder for a run that continues: after the initial design and after
             every chunk the run's carry and history are written to
             ``out/checkpoint.npz`` (atomically, the sweep's format,
@@ -227,7 +234,8 @@ def tune(
     config = EvalConfig(**sizes).resolve(task)
     check_int("chunk_iterations", chunk_iterations, 1, optional=True)
     plan = make_plan(task, methods, options, iterations, num_initial, initial_design, batch)
-    compiled = _compiled(_RunSpec(task=_static_part(task), plan=plan, config=config))
+    spec = _RunSpec(task=_static_part(task), plan=plan, config=config, per_iteration=bool(progress))
+    compiled = _compiled(spec)
     values = _values(task)
     keys = jnp.stack([jax.random.key(s) for s in seed_list])
     folder = None if out is None else storage.run_folder(out)
@@ -306,6 +314,8 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
     for n in sizes:
         carry, chunk = advances[n](values, carry)
         parts.append(jax.device_get(chunk))
+        if not compiled.spec.per_iteration:
+            progress(np.arange(done, done + n), parts[-1].g)
         done += n
         finished(carry, parts, done)
     return carry, parts
