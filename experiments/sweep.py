@@ -1,4 +1,4 @@
-"""``python -m experiments.sweep`` from a checkout: :func:`amppi.study.arguments.main`,
+"""``python -m experiments.sweep`` from a checkout: :func:`amppi.study.entry.main`,
 which answers ``--help`` and bad arguments before JAX is imported and then runs
 :mod:`amppi.study.sweep` (installed: ``amppi-sweep``). Imported, this name is
 :mod:`amppi.study.sweep`."""
@@ -6,9 +6,9 @@ which answers ``--help`` and bad arguments before JAX is imported and then runs
 import sys
 
 if __name__ == "__main__":
-    from amppi.study import arguments
+    from amppi.study import entry
 
-    arguments.main()
+    entry.main()
 else:
     from amppi.study import sweep
 

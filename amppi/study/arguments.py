@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import sys
 from typing import TYPE_CHECKING
 
 from amppi.defaults import NUM_INITIAL
@@ -35,7 +34,6 @@ __all__ = [
     "METHODS",
     "SYSTEMS",
     "check_args",
-    "main",
     "parse_args",
     "parse_option",
 ]
@@ -324,14 +322,3 @@ def parse_args(argv: list[str] | None = None) -> SweepConfig:
         )
     except ValueError as error:
         parser.error(str(error))
-
-
-def main(argv: list[str] | None = None) -> None:
-    """``amppi-sweep`` / ``python -m experiments.sweep``: :func:`amppi.study.sweep.main`,
-    with ``--help`` and argparse's errors (:func:`check_args`) answered before JAX and
-    the sweep's modules are imported."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    check_args(argv)
-    from amppi.study import sweep
-
-    sweep.main(argv)
