@@ -67,3 +67,14 @@ def test_failed_evaluations_are_counted_in_a_warning():
     assert np.isnan(result.history.g[0, 0, 0])
     with pytest.warns(UserWarning, match="every evaluation failed"):
         _tune(lambda phi, psi: np.nan)
+
+
+def test_tune_says_how_many_evaluations_failed():
+    """The true system diverges: every g is NaN, and tune says so (as tune_host does)."""
+    from tests.reliability.test_nonfinite import diverging_pendulum
+
+    task = diverging_pendulum(threshold=0.5)
+    sizes = dict(num_samples=4, horizon=3, num_episodes=1, episode_length=5)
+    with pytest.warns(UserWarning, match=r"tune: 3 of 3 evaluations failed .*every evaluation"):
+        result = amppi.tune(task, "random", iterations=3, num_initial=0, progress=False, **sizes)
+    assert np.isnan(result.history.g).all()

@@ -9,6 +9,8 @@ import types
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from amppi.checks import check_int
 from amppi.envs.base import Task
 from amppi.outer_loop.builder import (
@@ -79,3 +81,19 @@ def make_result(task, plan, seed_list, config, history, progress) -> TuneResult:
         batch=plan.batch,
         design_size=plan.design_size,
     )
+
+
+def failure_warning(names: Sequence[str], g: np.ndarray) -> str | None:
+    """One line on the non-finite values of ``g`` ``(methods, seeds, rows)``, or ``None``."""
+    failed = ~np.isfinite(g)
+    if not failed.any():
+        return None
+    per_method = ", ".join(
+        f"{name} {int(failed[m].sum())}/{failed[m].size}"
+        for m, name in enumerate(names)
+        if failed[m].any()
+    )
+    line = f"{int(failed.sum())} of {failed.size} evaluations failed (non-finite g): {per_method}"
+    if failed.reshape(failed.shape[0], -1).all(axis=1).any():
+        line += "; a method whose every evaluation failed has no best point"
+    return line

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +34,7 @@ from amppi.outer_loop import ChunkedRun, EvalConfig, RunResult, checkpoint
 from amppi.outer_loop.builder import RunPlan
 from amppi.records import lock, provenance
 from amppi.tuning import storage
-from amppi.tuning.common import Method, make_plan, make_result, seeds_tuple
+from amppi.tuning.common import Method, failure_warning, make_plan, make_result, seeds_tuple
 from amppi.tuning.progress import Progress, run_label
 from amppi.tuning.result import TuneResult
 from amppi.tuning.user_task import _static_part, _TracedTask, _Values, _values, as_task
@@ -198,6 +199,10 @@ def tune(
             unreadable one, or another run's results without a checkpoint.
         amppi.records.lock.FolderLocked: another live process writes into ``out``.
 
+    Warns:
+        UserWarning: when some evaluations gave a non-finite g (a diverged simulation,
+            an ``Env`` that returns NaN), with their count per method.
+
     Example (compiles the run once: about a minute on 2 CPU cores)::
 
         import amppi
@@ -253,6 +258,9 @@ def tune(
     result = make_result(task, plan, seed_list, config, _history(parts), progress)
     if folder is not None:
         result.save(folder)
+    line = failure_warning(plan.names, result.history.g)
+    if line is not None:
+        warnings.warn(f"tune: {line}", stacklevel=2)
     return result
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from amppi.envs.base import Env, Task
 from amppi.outer_loop import EvalConfig, RunResult
 from amppi.outer_loop.run import worst_index
-from amppi.tuning.common import Method, make_plan, make_result, seeds_tuple
+from amppi.tuning.common import Method, failure_warning, make_plan, make_result, seeds_tuple
 from amppi.tuning.progress import Progress, run_label
 from amppi.tuning.result import TuneResult
 from amppi.tuning.user_task import as_task
@@ -54,22 +54,6 @@ def _host_g(evaluate: Callable, params, psi) -> float:
             "in which the optimisers work: rescale g"
         )
     return g
-
-
-def _failure_warning(names: Sequence[str], g: np.ndarray) -> str | None:
-    """One line on the non-finite values of ``g`` ``(methods, seeds, rows)``, or ``None``."""
-    failed = ~np.isfinite(g)
-    if not failed.any():
-        return None
-    per_method = ", ".join(
-        f"{name} {int(failed[m].sum())}/{failed[m].size}"
-        for m, name in enumerate(names)
-        if failed[m].any()
-    )
-    line = f"{int(failed.sum())} of {failed.size} evaluations failed (non-finite g): {per_method}"
-    if failed.reshape(failed.shape[0], -1).all(axis=1).any():
-        line += "; a method whose every evaluation failed has no best point"
-    return line
 
 
 def tune_host(
@@ -223,7 +207,7 @@ def tune_host(
         raise
     report.close()
     result = _result(task, plan, seed_list, config, parts, report)
-    line = _failure_warning(plan.names, result.history.g)
+    line = failure_warning(plan.names, result.history.g)
     if line is not None:
         warnings.warn(f"tune_host: {line}", stacklevel=2)
     return result
