@@ -1,58 +1,24 @@
 """``python -m experiments.sweep``: adaptive MPPI tuned by each optimiser on the paper's systems.
 
-For each system, the unfinished (method, seed) cells run as one jitted run: the
-outer loop of Algorithm 3 is a ``lax.scan`` over iterations, the methods run in
-lock-step (their candidates evaluated in one batched call) and the seeds are a
-``vmap``. The run advances in compiled chunks of ``--chunk-iterations``; after each,
-its carry and history are checkpointed atomically to ``OUT/checkpoints/``, so a
-killed sweep loses at most the chunk in flight and a rerun into the same folder
-resumes bit-identically. ``--time-budget SECONDS`` stops between chunks, before the
-one that would cross the budget, with exit status 3 (:data:`EXIT_TIME_BUDGET`):
-rerun the same command to go on. Each finished cell is written atomically to
-``OUT/cells/`` with a record of its settings; a rerun skips finished cells, and
-refuses (naming the fields) a cell or checkpoint made under other settings
-(:mod:`amppi.records.provenance`). At the end ``results.csv``, ``manifest.json``,
-``figure3.png``, ``table2.md`` and ``stats.md`` are (re)written from every finished cell
-(:func:`amppi.study.report.write_outputs`).
+For each system, the unfinished (method, seed) cells run as one jitted run
+(:mod:`amppi.study.cell_groups`): the outer loop of Algorithm 3 is a ``lax.scan`` over
+iterations, the methods run in lock-step (their candidates evaluated in one batched call)
+and the seeds are a ``vmap``. The run advances in compiled chunks of
+``--chunk-iterations``; after each, its carry and history are checkpointed atomically to
+``OUT/checkpoints/``, so a killed sweep loses at most the chunk in flight and a rerun
+into the same folder resumes bit-identically (:mod:`amppi.study.resume`; the paper's
+GP-BO pre-collection likewise, :mod:`amppi.study.pre_collection`). Each finished cell is
+written atomically to ``OUT/cells/`` with a record of its settings; at the end
+``results.csv``, ``manifest.json``, ``figure3.png``, ``table2.md`` and ``stats.md`` are
+written from every finished cell (:func:`amppi.study.report.write_outputs`).
 
-One sweep writes into a folder at a time: it holds ``OUT/.lock``
-(:mod:`amppi.records.lock`) for its whole life, and a second sweep into the same
-folder exits at once with status 2, naming the holder's pid, host, start and command.
-
-Failed evaluations are said: after the outputs, one warning line per system with a
-non-finite g or non-finite rollouts (how many of how many, which cells,
-:func:`nonfinite`), and a sweep in which some cell has no finite g at all exits with
-status 4 (:data:`EXIT_FAILED`) after writing everything.
-
-SIGINT (Ctrl-C) and SIGTERM stop the sweep at its next safe point (before the next
-chunk, its last checkpoint written; a group's cells are written whole): it prints the
-command that resumes and exits 130 / 143. A second signal acts at once (the files on
-disk are whole either way).
-
-``--batch Q`` (beyond the paper): after the initial design each method asks
-``Q`` candidates per iteration (:mod:`amppi.optim.batch`) and all ``methods x Q`` are
-evaluated in one batched call. ``--iterations`` and ``--chunk-iterations`` count
-iterations; a cell has one row per evaluation, each with its ``iteration`` and
-``batch_index`` (:mod:`amppi.records.rows`), and the settings record holds ``batch``,
-so a cell or checkpoint of another ``--batch`` is refused naming it.
-
-Every method of a seed starts from the same initial design (``--num-initial`` points,
-``--initial-design uniform`` or ``worst``; see :func:`amppi.outer_loop.make_chunked_run`), so
-the first iterations of Figure 3 coincide across methods.
+One sweep writes into a folder at a time (``OUT/.lock``, :mod:`amppi.records.lock`);
+``--time-budget``, SIGINT and SIGTERM stop between chunks (:mod:`amppi.study.stopping`);
+failed evaluations are counted (:func:`amppi.study.outcome.nonfinite`). The exit
+statuses, output files and options are in ``docs/sweep.md``; the executors (``local``,
+``ray``) in :mod:`amppi.study.executors`.
 
 Example: ``python -m experiments.sweep --systems pendulum --methods random,bore-mlp``.
-
-This module runs and checkpoints the groups; what is left to do and how it is grouped
-is :mod:`amppi.study.cell_groups`, what may be resumed :mod:`amppi.study.resume`, the settings
-and the command line :mod:`amppi.study.arguments`, what the run ran on
-:mod:`amppi.records.host`, and the figure and tables :mod:`amppi.study.report`.
-
-Executors (``--executor``, see :mod:`amppi.study.executors`): ``local`` (default) runs
-the groups here, one after another, each sharded over this host's devices (the seeds
-split across them); ``ray --address ADDR`` sends every (system, method, seed) cell as
-a task to a running Ray cluster (``pip install 'amppi[ray]'``; ADDR as ``ray.init``
-takes it: ``HOST:PORT``, ``ray://HOST:10001``, ``auto``, or ``local`` to start a
-private instance on this machine), writing into ``--out`` on a shared file system.
 """
 
 from __future__ import annotations
@@ -61,12 +27,9 @@ import contextlib
 import dataclasses
 import functools
 import json
-import os
 import shlex
-import shutil
 import signal
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
@@ -103,8 +66,20 @@ from amppi.study.config import (  # noqa: E402
     EXIT_USAGE,
     SweepConfig,
 )
+from amppi.study.outcome import nonfinite, summary  # noqa: E402
+from amppi.study.output_folder import (  # noqa: E402
+    OutputFolderError,
+    check_output_folder,
+)
 from amppi.study.programs import program  # noqa: E402
 from amppi.study.resume import settings  # noqa: E402
+from amppi.study.stopping import (  # noqa: E402
+    Budget,
+    Interrupted,
+    StopRequest,
+    TimeBudgetReached,
+    stop_on_signals,
+)
 from amppi.tuning.progress import Progress, run_label  # noqa: E402
 
 __all__ = [
@@ -129,131 +104,7 @@ __all__ = [
 ]
 
 
-class TimeBudgetReached(Exception):
-    """The sweep stopped between chunks: the next one would have crossed ``--time-budget``."""
-
-
-class Interrupted(Exception):
-    """A SIGINT or SIGTERM stopped the sweep at a safe point (every checkpoint and cell
-    on disk whole); ``signum`` is the signal, the message where it stopped."""
-
-    def __init__(self, signum: int, where: str):
-        self.signum = signum
-        super().__init__(where)
-
-
-class StopRequest:
-    """A request to stop at the sweep's next safe point: before a group starts, before
-    each chunk (after the last one's checkpoint), and before the outputs are written.
-
-    ``signum`` is ``None`` until :func:`stop_on_signals` (or the caller) sets it.
-    """
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    def check(self, where: str) -> None:
-        """Raise :class:`Interrupted` (``where`` its message) if a stop was requested."""
-        if self.signum is not None:
-            raise Interrupted(self.signum, where)
-
-
-@contextlib.contextmanager
-def stop_on_signals(stop: StopRequest, signals=(signal.SIGINT, signal.SIGTERM)):
-    """Within the block, the first of ``signals`` sets ``stop.signum`` (and says so on
-    stderr) instead of acting; the handlers before the block are back for a second one
-    (SIGINT's ``KeyboardInterrupt``, SIGTERM's termination), and after the block.
-
-    Call it from the main thread (``signal.signal``'s rule).
-    """
-    previous = {number: signal.getsignal(number) for number in signals}
-
-    def note(signum, frame) -> None:
-        stop.signum = signum
-        for number, handler in previous.items():
-            signal.signal(number, handler)
-        os.write(
-            sys.stderr.fileno(),
-            f"\n{signal.Signals(signum).name} received: stopping at the next checkpoint "
-            "(send it again to stop at once)\n".encode(),
-        )
-
-    for number in signals:
-        signal.signal(number, note)
-    try:
-        yield stop
-    finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
-
-
 _Progress = Progress  # the run's reporter (amppi.tuning.progress)
-
-#: The free space :func:`check_output_folder` asks of ``--out``'s file system.
-MIN_FREE_BYTES = 16 * 2**20
-
-
-class OutputFolderError(result_rows.ResultsError):
-    """``--out`` cannot be created or written, or its file system is (nearly) full."""
-
-
-def check_output_folder(out_dir: Path) -> None:
-    """Make ``out_dir`` (parents too) and write a file there, before any compute.
-
-    The probe is an unnamed temporary file (``tempfile.TemporaryFile``), written and
-    fsynced, so nothing is left behind.
-
-    Raises:
-        OutputFolderError: the folder cannot be made or written (the OS's reason
-            named), or its file system has less than :data:`MIN_FREE_BYTES` free.
-    """
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out_dir) as probe:
-            probe.write(b"amppi")
-            probe.flush()
-            os.fsync(probe.fileno())
-        free = shutil.disk_usage(out_dir).free
-    except OSError as error:
-        reason = error.strerror or type(error).__name__
-        where = f" ({error.filename})" if error.filename not in (None, str(out_dir)) else ""
-        raise OutputFolderError(
-            f"--out {out_dir}: cannot be created or written: {reason}{where}; "
-            "choose a folder you can write to"
-        ) from None
-    if free < MIN_FREE_BYTES:
-        raise OutputFolderError(
-            f"--out {out_dir}: only {free / 2**20:.1f} MiB free on its file system, a sweep "
-            f"needs at least {MIN_FREE_BYTES // 2**20} MiB; free some space or choose another "
-            "folder"
-        )
-
-
-class _Budget:
-    """``--time-budget``: whether the next chunk may start, from the chunk times so far.
-
-    Every process runs at least one chunk (so that rerunning always makes progress);
-    after that, a chunk starts only if the seconds since the sweep started plus its
-    estimate (its iterations at the slowest rate per iteration measured so far in this
-    group) stay within the budget. Without an estimate (a new group), it starts while
-    the budget is not spent.
-    """
-
-    def __init__(self, seconds: float | None, stop: StopRequest | None = None):
-        self.seconds = seconds
-        self.stop = StopRequest() if stop is None else stop
-        self.start = time.perf_counter()
-        self.ran_a_chunk = False
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.start
-
-    def allows(self, estimate_s: float | None) -> bool:
-        if self.seconds is None or not self.ran_a_chunk:
-            return True
-        if estimate_s is None:
-            return self.elapsed() < self.seconds
-        return self.elapsed() + estimate_s <= self.seconds
 
 
 def _cell_rows(
@@ -370,7 +221,7 @@ def run_group(
     group: Group,
     out_dir: Path,
     on_stall: Callable[[float], None] | None = None,
-    budget: _Budget | None = None,
+    budget: Budget | None = None,
 ) -> dict:
     """Compute one group chunk by chunk, checkpointing after each, and write its cells.
 
@@ -388,7 +239,7 @@ def run_group(
         Interrupted: ``budget.stop`` was requested; the checkpoint holds every chunk done.
         CheckpointError: the checkpoint cannot be resumed.
     """
-    budget = _Budget(None) if budget is None else budget
+    budget = Budget(None) if budget is None else budget
     path = resume.checkpoint_path(out_dir, group)
     budget.stop.check(f"{group.system} not started")
     if not budget.allows(None):
@@ -546,7 +397,7 @@ def run_sweep(
 
 def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
     """:func:`run_sweep`'s work, ``out_dir``'s lock held."""
-    budget = _Budget(config.time_budget, stop)
+    budget = Budget(config.time_budget, stop)
     atomic.remove_stale_temporaries(out_dir)
     manifest_path = out_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
@@ -584,53 +435,6 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
     for line in warnings:
         print(line, file=sys.stderr)
     return rows
-
-
-def _rollouts_per_evaluation(config: SweepConfig, system: str) -> int:
-    """K x n_e x n_s: the MPPI rollouts behind one evaluation of g on ``system``."""
-    sizes = config.eval_config().resolve(config.task(system))
-    return sizes.num_samples * sizes.num_episodes * sizes.episode_length
-
-
-def nonfinite(config: SweepConfig, rows: Sequence[dict]) -> tuple[list[str], list[str]]:
-    """The sweep's failed evaluations: a non-finite g, or non-finite rollouts.
-
-    Args:
-        config: the sweep (for the rollouts behind one evaluation).
-        rows: its rows (:func:`run_sweep`'s), with ``g`` and ``nonfinite_rollouts``.
-
-    Returns:
-        ``(warnings, failed)``: one warning line per system with any non-finite g or
-        rollout (``"warning: SYSTEM: A of B evaluations gave a non-finite g (METHOD seed
-        S: a of b, ...); R of T rollouts were non-finite"``, the cells with a
-        non-finite g named), and the cells (``"SYSTEM METHOD seed S"``) where every
-        evaluation gave a non-finite g, in the order of the rows.
-    """
-    warnings, failed = [], []
-    by_system: dict[str, dict[tuple[str, int], list[dict]]] = {}
-    for row in rows:
-        by_system.setdefault(row["system"], {}).setdefault((row["method"], row["seed"]), []).append(
-            row
-        )
-    for system, cells in by_system.items():
-        per_rollouts = _rollouts_per_evaluation(config, system)
-        bad_g, bad_rollouts, evaluations, named = 0, 0, 0, []
-        for (method, seed), cell in cells.items():
-            bad = sum(not np.isfinite(r["g"]) for r in cell)
-            bad_g, evaluations = bad_g + bad, evaluations + len(cell)
-            bad_rollouts += sum(int(r["nonfinite_rollouts"]) for r in cell)
-            if bad:
-                named.append(f"{method} seed {seed}: {bad} of {len(cell)}")
-            if bad == len(cell):
-                failed.append(f"{system} {method} seed {seed}")
-        if bad_g or bad_rollouts:
-            cells_named = f" ({', '.join(named)})" if named else ""
-            warnings.append(
-                f"warning: {system}: {bad_g} of {evaluations} evaluations gave a non-finite g"
-                f"{cells_named}; {bad_rollouts} of {evaluations * per_rollouts} rollouts "
-                "were non-finite"
-            )
-    return warnings, failed
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -686,31 +490,6 @@ def main(argv: list[str] | None = None) -> None:
             file=sys.stderr,
         )
         sys.exit(EXIT_FAILED)
-
-
-def summary(rows: Sequence[dict], out: str) -> str:
-    """The sweep's closing lines (stdout): where its outputs are, each method's best g.
-
-    Per system, each method's best g over its seeds and iterations, and the mean over
-    seeds of each seed's best; methods in the order of the rows.
-    """
-    lines = [f"results in {out}: results.csv, {', '.join(report.OUTPUTS)}, manifest.json"]
-    best: dict[tuple[str, str], dict[int, float]] = {}
-    for row in rows:
-        g = row["g"]
-        per_seed = best.setdefault((row["system"], row["method"]), {})
-        if np.isfinite(g):
-            per_seed[row["seed"]] = max(per_seed.get(row["seed"], -np.inf), g)
-    for (system, method), per_seed in best.items():
-        if per_seed:
-            values = list(per_seed.values())
-            lines.append(
-                f"  {system} {method}: best g {max(values):.6g} (mean of each seed's best "
-                f"{np.mean(values):.6g} over {len(values)} seed{'s' if len(values) != 1 else ''})"
-            )
-        else:
-            lines.append(f"  {system} {method}: no finite g")
-    return "\n".join(lines)
 
 
 if __name__ == "__main__":
