@@ -39,6 +39,9 @@ def _rows(folder):
     return [{k: r[k] for k in ("method", "seed", "iteration", "g", "x")} for r in rows]
 
 
+# Three GP-BO sweeps compiled: about a minute quiet on 2 cores, three under load; CI keeps
+# the refusal below and tests/test_outer_loop.py's chunked pre-collection: pytest -m slow
+@pytest.mark.slow
 def test_a_sweep_killed_during_the_pre_collection_resumes_to_the_same_rows(
     tmp_path, monkeypatch, capsys
 ):
