@@ -60,13 +60,21 @@ def _floats(field: str, value: object) -> tuple[float, ...]:
     return tuple(float(v) for v in array)
 
 
-def _pair(field: str, value: object) -> tuple[float, float]:
-    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
-        raise ValueError(f"{field} must be a (low, high) pair, got {value!r}")
-    for part in value:
+def _pair(field: str, value: object) -> tuple[float, float] | tuple[float, float, bool]:
+    """A search range: ``(low, high)``, or ``(low, high, log)`` with ``log`` a bool (``True``:
+    the dimension is searched on a log scale, :class:`amppi.spaces.Dim`)."""
+    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) not in (2, 3):
+        raise ValueError(f"{field} must be a (low, high) or (low, high, log) range, got {value!r}")
+    for part in value[:2]:
         if isinstance(part, bool) or not isinstance(part, numbers.Real):
             raise ValueError(f"{field} must be a (low, high) pair of numbers, got {value!r}")
-    return float(value[0]), float(value[1])
+    if len(value) == 2:
+        return float(value[0]), float(value[1])
+    if not isinstance(value[2], bool):
+        raise ValueError(f"{field}: the third entry (log scale) must be a bool, got {value!r}")
+    if value[2] and not value[0] > 0:
+        raise ValueError(f"{field}: a log-scale range needs low > 0, got {value!r}")
+    return float(value[0]), float(value[1]), value[2]
 
 
 def _normalised(fields: dict[str, Any]) -> dict[str, Any]:
@@ -99,7 +107,7 @@ def _check_ranges(task: Task) -> None:
     for i, name in enumerate(task.theta_names):
         ranges.append((f"theta_std_ranges[{i}]", f"{name}_std", task.theta_std_ranges[i]))
     for field, dim, pair in ranges:
-        low, high = _pair(field, pair)
+        low, high = _pair(field, pair)[:2]
         if not (math.isfinite(low) and math.isfinite(high)):
             raise ValueError(f"{field} ({dim}): bounds must be finite, got {pair!r}")
         if not low < high:
@@ -173,8 +181,9 @@ def as_task(system: str | Task | Env, **fields: Any) -> Task:
             ``action_low``, ``action_high`` (``(A,)``), ``true_theta`` (``(P,)``),
             ``temperature_range``, ``noise_std_range`` (a pair, or ``None`` with a
             fixed ``noise_std``), ``theta_mean_ranges`` and ``theta_std_ranges``
-            (``P`` pairs), and may give ``theta_names`` (default ``theta0, ...``),
-            ``name`` (``"own"``), ``horizon`` (15), ``num_samples`` (100),
+            (``P`` pairs); any range may be ``(low, high, True)`` to search it on a log
+            scale (a wide lambda range, say), and may give ``theta_names`` (default
+            ``theta0, ...``), ``name`` (``"own"``), ``horizon`` (15), ``num_samples`` (100),
             ``num_episodes`` (4), ``episode_length`` (100) and ``noise_std``.
             Numbers, lists and arrays are accepted where the Task holds tuples.
         **fields: as above.
