@@ -122,6 +122,14 @@ def _sweep_config(config: dict, overrides: Sequence[tuple[str, str, object]] = (
     fields = {k: v for k, v in config.items() if k in names}
     for key in ("systems", "methods"):
         fields[key] = tuple(fields.get(key, ()))
+    seeds = fields.get("seeds")
+    if isinstance(seeds, list):  # amppi.tune's saved folder lists its seeds
+        if seeds != list(range(len(seeds))):
+            raise ValueError(
+                f"this run's seeds are {seeds}; final_choice re-evaluates runs of seeds "
+                "0 .. n-1 (the sweep's), whose episodes it derives from the seed"
+            )
+        fields["seeds"] = len(seeds)
     for key in ("options", "system_options"):  # JSON's lists back to the tuples given
         fields[key] = tuple((a, b, _tuples(value)) for a, b, value in fields.get(key, ()))
     options = {(m, k): v for m, k, v in fields.get("options", ())}

@@ -143,3 +143,11 @@ def test_the_command_writes_both_choices(tiny_sweep, tmp_path) -> None:
     text = (tmp_path / "final_choice.md").read_text()
     assert "pendulum: best observed point" in text
     assert "pendulum: the point its model ranks best" in text
+
+
+def test_a_saved_tune_result_s_listed_seeds_read_as_a_sweep_s_count() -> None:
+    """amppi.tune's manifest lists its seeds; final_choice reads 0..n-1 as the sweep's n."""
+    config = {"systems": ["pendulum"], "methods": ["random"], "seeds": [0, 1], "iterations": 6}
+    assert final_choice._sweep_config(config).seeds == 2
+    with pytest.raises(ValueError, match=r"this run's seeds are \[3, 7\]"):
+        final_choice._sweep_config(config | {"seeds": [3, 7]})
