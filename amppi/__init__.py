@@ -6,7 +6,8 @@ before JAX's first computation.
 ``amppi.tune(system, methods, ...)`` runs that tuning on one system in one call
 (:func:`amppi.tuning.tune`; its result types live in :mod:`amppi.tuning`);
 ``amppi.tune_host(evaluate, system, methods, ...)`` tunes where g is a Python function
-(a simulator JAX cannot trace). They are imported on first use (PEP 562), so
+(a simulator JAX cannot trace); ``amppi.TuneResult`` is what both return (and what
+``TuneResult.load`` reads back). They are imported on first use (PEP 562), so
 ``import amppi`` and ``import amppi.<light module>`` do not import JAX.
 """
 
@@ -18,7 +19,7 @@ _xla_flags.configure_on_import()
 
 #: The package version (``pyproject.toml``'s).
 __version__ = "0.1.0"
-__all__ = ["__version__", "tune", "tune_host"]
+__all__ = ["TuneResult", "__version__", "tune", "tune_host"]
 
 
 def __getattr__(name: str):
@@ -31,6 +32,10 @@ def __getattr__(name: str):
         from amppi.tuning import tune_host
 
         return tune_host
+    if name == "TuneResult":
+        from amppi.tuning import TuneResult
+
+        return TuneResult
     raise AttributeError(f"module 'amppi' has no attribute {name!r}")
 
 
