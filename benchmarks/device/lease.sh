@@ -6,7 +6,8 @@
 # results/ (the checkpoints to resume) to /tmp/lease/results_in, and starts QUEUE (a bash
 # script, e.g. benchmarks/device/queue.sh) under setsid, so that it outlives the call and
 # pays its compiles once. Every call then waits up to SECONDS for the queue to end and brings
-# back its log and /tmp/lease/runs (what the queue wrote) as $OUT/queue.log and $OUT/runs.tgz.
+# back its logs (/tmp/lease/*.log) and /tmp/lease/runs (what the queue wrote) as $OUT/*.log and
+# $OUT/runs.tgz.
 # Calls that follow within about 30 s keep the machine, and so the queue.
 set -u
 queue=$1 wait_s=$2
@@ -31,4 +32,7 @@ end=$(( $(date +%s) + wait_s ))
 while [ "$(date +%s)" -lt "$end" ] && ! grep -q '^queue done' $lease/queue.log; do sleep 5; done
 grep -v -i -e "^Module " -e "warp " $lease/queue.log | tr '\r' '\n' > "$OUT/queue.log"
 tar czf "$OUT/runs.tgz" -C $lease runs
-grep '^==' "$OUT/queue.log" | tail -20; tail -5 "$OUT/queue.log"; date -u
+for log in $lease/*.log; do [ "$log" = $lease/queue.log ] || cp "$log" "$OUT/"; done
+grep '^==' "$OUT/queue.log" | tail -20; tail -5 "$OUT/queue.log"
+for log in "$OUT"/*.log; do [ "$log" = "$OUT/queue.log" ] || { echo "-- $log"; tail -2 "$log"; }; done
+date -u
