@@ -18,8 +18,9 @@ from amppi.tuning.result import TuneResult, best_point, row_iterations
 METHODS, SEEDS, EVALUATIONS = ("random", "bore-mlp"), (0, 3), 5
 
 
-def make_result(task=None, batch=1, design=0) -> TuneResult:
-    """A TuneResult of the pendulum with a made-up history (no tuning run)."""
+def make_result(task=None, batch=1, design=0, edit=None) -> TuneResult:
+    """A TuneResult of the pendulum with a made-up history (no tuning run); ``edit``
+    changes the history's arrays in place before the best points are taken."""
     task = task or envs.make("pendulum")
     rng = np.random.default_rng(0)
     shape = (len(METHODS), len(SEEDS), EVALUATIONS)
@@ -32,6 +33,8 @@ def make_result(task=None, batch=1, design=0) -> TuneResult:
         nonfinite_rollouts=rng.integers(0, 3, shape).astype(np.int32),
         kept_plan_steps=rng.integers(0, 3, shape).astype(np.int32),
     )
+    if edit is not None:
+        edit(history)
     iteration = row_iterations(EVALUATIONS, design, batch)
     best = {m: best_point(task, m, history, SEEDS, i, iteration) for i, m in enumerate(METHODS)}
     return TuneResult(
@@ -167,3 +170,100 @@ def test_plot_draws_each_kind_over_the_search_space(tmp_path, kind, panels, line
         assert [len(c.get_offsets()) for c in figure.axes[0].collections] == [9, 10]
     with pytest.raises(ValueError, match="kind must be one of figure3, history, slice"):
         result.plot(kind="contour")
+
+
+ROLLOUTS = 4 * 1 * 5  # K x n_e x n_s behind one evaluation of make_result's config
+
+
+def table_row(summary: str, method: str) -> list[str]:
+    """The cells of ``method``'s row in the summary's diagnostics table."""
+    rows = [line.split() for line in summary.splitlines() if line.split()[:1] == [method]]
+    return [r for r in rows if "best" not in r][0][1:]
+
+
+def clean(history):
+    """No failed evaluation or rollout, every ask away from the bounds."""
+    history.g[np.isnan(history.g)] = -100.0
+    history.x[:] = 0.1 + 0.8 * history.x
+    history.nonfinite_rollouts[:] = 0
+
+
+def test_the_summary_of_a_clean_run_has_its_table_and_no_warning():
+    text = make_result(design=1, edit=clean).summary()
+    assert "warning" not in text
+    assert "within 1 %, initial design left out" in text
+    header = [line.split() for line in text.splitlines() if "temperature" in line.split()]
+    assert header[0] == [
+        "method", "asks", "temperature", "noise_std", "length_mean", "length_std",
+        "failed", "g", "failed", "rollouts",
+    ]  # fmt: skip
+    for method in METHODS:  # 2 seeds x 4 asks after the 1-point design
+        assert table_row(text, method) == ["8", "0/0", "0/0", "0/0", "0/0", "0", "%", "0", "%"]
+
+
+def test_the_summary_warns_of_a_best_point_on_a_bound_and_counts_the_asks_there():
+    def on_bounds(history):
+        clean(history)
+        history.x[1, :, 1:, 0] = 0.005  # bore-mlp asks the lowest temperature
+        history.x[1, :, 0, 0] = 0.5  # ... but for the design, which is left out
+        history.x[1, 0, 3, 2] = 0.995  # its best point: a longest rod too
+        history.g[1, 0, 3] = 0.0
+
+    result = make_result(design=1, edit=on_bounds)
+    text = result.summary()
+    assert table_row(text, "bore-mlp")[:5] == ["8", "100/0", "0/0", "0/12", "0/0"]
+    assert table_row(text, "random")[:5] == ["8", "0/0", "0/0", "0/0", "0/0"]
+    warnings = [line.strip() for line in text.splitlines() if "warning" in line]
+    assert warnings == [
+        "warning: bore-mlp's best point lies on a bound: temperature (lower), length_mean (upper)"
+    ]
+    # the stats command's table counts the same shares from the same rows
+    from amppi.analysis.stats.boundary import boundary_shares
+
+    share = {s.method: s for s in boundary_shares(result.rows(), 1)}["bore-mlp"]
+    assert share.low.tolist() == [1.0, 0.0, 0.0, 0.0] and share.high[2] == 0.125
+
+
+def test_the_summary_gives_the_share_of_failed_evaluations_and_rollouts():
+    def failing(history):
+        clean(history)
+        history.g[0, 1, 2] = np.nan  # random: 1 of 10 evaluations
+        history.g[1, 0, 0] = np.inf  # bore-mlp: 1 of 10
+        history.nonfinite_rollouts[0, 1, 2] = ROLLOUTS  # random: 20 of 200 rollouts
+        history.nonfinite_rollouts[1, 0, 1] = 1  # bore-mlp: 1 of 200
+
+    text = make_result(edit=failing).summary()
+    assert table_row(text, "random")[-4:] == ["10", "%", "10", "%"]
+    assert table_row(text, "bore-mlp")[-4:] == ["10", "%", "<1", "%"]
+    warnings = [line.strip() for line in text.splitlines() if "warning" in line]
+    assert warnings == [
+        "warning: evaluations failed (non-finite g): random 1 of 10, bore-mlp 1 of 10"
+    ]
+
+
+def test_the_summary_names_a_method_whose_every_evaluation_failed_with_its_cause():
+    def diverging(history):
+        clean(history)
+        history.g[1] = np.nan
+        history.nonfinite_rollouts[1] = ROLLOUTS  # every rollout of bore-mlp too
+
+    text = make_result(edit=diverging).summary()
+    assert "bore-mlp: no finite g (every evaluation failed)" in text
+    assert table_row(text, "bore-mlp")[-4:] == ["100", "%", "100", "%"]
+    warnings = [line.strip() for line in text.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and warnings[0].startswith(
+        "warning: every evaluation of bore-mlp failed: every MPPI rollout's cost was "
+        "non-finite too: the system's dynamics or cost give NaN or inf"
+    )
+
+    def host(history):  # tune_host's history: no rollout counts, no episode std
+        diverging(history)
+        history.nonfinite_rollouts[:] = -1
+        history.g_std[:] = np.nan
+
+    text = make_result(edit=host).summary()
+    assert text.splitlines()[0] == "pendulum: 2 seeds x 5 iterations, g from a host-side evaluate"
+    assert "K=" not in text and "(std" not in text and "rollouts" not in text
+    assert table_row(text, "random")[-2:] == ["0", "%"]
+    last = text.splitlines()[-1].strip()
+    assert last.startswith("warning: every evaluation of bore-mlp failed: evaluate(phi, psi)")

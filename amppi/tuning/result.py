@@ -409,22 +409,53 @@ class TuneResult:
         return storage.load(cls, folder, task)
 
     def summary(self) -> str:
-        """One line per method: its best g (and episode std), phi and psi by name."""
+        """The run in a few lines: its sizes, each method's best point, a diagnostics
+        table and warnings (:mod:`amppi.tuning.diagnostics`).
+
+        - One line of the run's sizes (K, T, n_e and n_s left out for a
+          :func:`~amppi.tuning.tune_host` run, whose g they do not describe).
+        - Per method, its best g (and the std of its episode returns, where known), where
+          it was found, and its phi and psi by name; ``no finite g`` where every
+          evaluation failed.
+        - A table, one row per method: its asks after the shared initial design, the
+          percent of them within 1 % of each dimension's lower / upper bound in
+          unit-cube coordinates (``python -m experiments.stats``'s ``Asks at the
+          search-space boundary``), and the percent of its evaluations with a
+          non-finite g and, where the history counts them, of its MPPI rollouts with a
+          non-finite cost.
+        - Warning lines, none on a clean run: a best point on a bound (the dimensions,
+          which bound), the methods with failed evaluations, and the methods whose
+          every evaluation failed with the likely cause.
+        """
+        from amppi.tuning import diagnostics
+        from amppi.tuning.progress import counted
+
         rows = self.history.g.shape[-1]
         iterations = int(self.iteration[-1]) + 1 if rows else 0
         per = f" ({self.batch} candidates each, {rows} evaluations)" if self.batch > 1 else ""
-        lines = [
-            f"{self.task.name}: {len(self.seeds)} seed(s) x {iterations} "
-            f"iterations{per}, K={self.config.num_samples}, T={self.config.horizon}, "
+        host = diagnostics.host_side(self)
+        sizes = (
+            ", g from a host-side evaluate"
+            if host
+            else f", K={self.config.num_samples}, T={self.config.horizon}, "
             f"n_e={self.config.num_episodes}, n_s={self.config.episode_length}"
+        )
+        lines = [
+            f"{self.task.name}: {counted(len(self.seeds), 'seed')} x "
+            f"{counted(iterations, 'iteration')}{per}{sizes}"
         ]
         for method in self.methods:
             point = self.best[method]
+            if not math.isfinite(point.g):
+                lines.append(f"  {method:>16}: no finite g (every evaluation failed)")
+                continue
             named = ", ".join(f"{k}={v:.4g}" for k, v in {**point.phi, **point.psi}.items())
+            std = f"std {point.g_std:.3g}; " if math.isfinite(point.g_std) else ""
             lines.append(
-                f"  {method:>16}: best g = {point.g:.4g} (std {point.g_std:.3g}; seed "
-                f"{point.seed}, iteration {point.iteration}) at {named}"
+                f"  {method:>16}: best g = {point.g:.4g} ({std}seed {point.seed}, "
+                f"iteration {point.iteration}) at {named}"
             )
+        lines += diagnostics.lines(self)
         return "\n".join(lines)
 
 
