@@ -3,12 +3,33 @@
 The optimisers' ask and tell are compiled (:meth:`amppi.outer_loop.builder.RunPlan.steps`,
 the seeds vmapped, the methods in lock-step); the loop runs in Python and calls the
 user's ``evaluate(phi, psi) -> g`` once per candidate.
+
+Given ``out``, the run is checkpointed after every evaluation in :func:`amppi.tune`'s
+format (``out/checkpoint.npz``, :mod:`amppi.outer_loop.checkpoint`, its settings from
+:func:`amppi.tuning.storage.settings_record`):
+
+- ``carry``: the vmapped :class:`~amppi.outer_loop.run.RunCarry` after the last tell,
+  or, while an iteration is being evaluated, after its ask (after ``start`` during the
+  initial design);
+- ``history``: ``(seeds, methods, rows, ...)``, the rows told so far; ``elapsed``: the
+  run seconds at which each finished iteration finished;
+- the manifest's ``pending``: ``None``, or the iteration under evaluation: its
+  ``stage`` (``"design"`` or ``"iteration"``), its candidates ``x`` (the design's
+  ``(seeds, num_initial, d)``, an iteration's ``(seeds, methods, batch, d)``) and the
+  values ``g`` returned so far, in call order; ``evaluations``: the calls of
+  ``evaluate`` the checkpoint holds.
+
+A later call loads the carry and goes on with the first candidate not evaluated, so no
+evaluation is repeated and the history equals an uninterrupted run's.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import warnings
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -16,10 +37,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from amppi.envs.base import Env, Task
-from amppi.outer_loop import EvalConfig, RunResult
+from amppi.outer_loop import EvalConfig, RunResult, checkpoint
+from amppi.outer_loop.builder import RunPlan
 from amppi.outer_loop.run import worst_index
+from amppi.records import lock, provenance
+from amppi.tuning import storage
 from amppi.tuning.common import Method, failure_warning, make_plan, make_result, seeds_tuple
-from amppi.tuning.progress import Progress, run_label
+from amppi.tuning.progress import Progress, counted, run_label
 from amppi.tuning.result import TuneResult
 from amppi.tuning.user_task import as_task
 
@@ -56,6 +80,274 @@ def _host_g(evaluate: Callable, params, psi) -> float:
     return g
 
 
+def _strong(carry):
+    """``carry`` with no weak-typed leaf, so that a carry read back from a checkpoint (NumPy
+    arrays, never weak) has the signature of one computed, and the compiled steps serve both."""
+    return jax.tree.map(
+        lambda leaf: (
+            leaf
+            if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key)
+            else jax.lax.convert_element_type(leaf, leaf.dtype)
+        ),
+        carry,
+    )
+
+
+class _Steps:
+    """A plan's :class:`~amppi.outer_loop.run.RunSteps`, vmapped over seeds, their carries
+    strong-typed (:func:`_strong`), compiled once per argument signature."""
+
+    def __init__(self, plan: RunPlan, dim: int):
+        steps = plan.steps(dim)
+
+        def carried(name: str, function: Callable) -> Callable:
+            if name in ("start", "tell_design", "tell"):
+                return lambda *args: _strong(function(*args))
+            if name == "ask":
+                return lambda *args: (lambda x, carry: (x, _strong(carry)))(*function(*args))
+            return function  # design_points
+
+        self.functions = {
+            name: jax.jit(carried(name, jax.vmap(getattr(steps, name)))) for name in steps._fields
+        }
+        self.executables: dict[tuple, Any] = {}
+
+    @staticmethod
+    def _signature(name: str, args) -> tuple:
+        leaves = jax.tree.leaves(args)
+        shapes = tuple(
+            (tuple(a.shape), str(a.dtype), bool(getattr(a, "weak_type", False))) for a in leaves
+        )
+        return name, jax.tree.structure(args), shapes
+
+    def compile(self, name: str, *args) -> None:
+        """Compile step ``name`` for ``args`` (arrays or ``jax.ShapeDtypeStruct``)."""
+        key = self._signature(name, args)
+        if key not in self.executables:
+            self.executables[key] = self.functions[name].lower(*args).compile()
+
+    def shapes(self, name: str, *args):
+        """The ``jax.ShapeDtypeStruct`` tree step ``name`` returns for ``args``."""
+        return jax.eval_shape(self.functions[name], *args)
+
+    def __call__(self, report: Progress, name: str, *args):
+        """Step ``name`` of ``args``, compiled first (on ``report``'s clock) if new."""
+        key = self._signature(name, args)
+        if key not in self.executables:
+            with report.compiling(f"the optimisers' {name.replace('_', ' ')}"):
+                self.compile(name, *args)
+        return self.executables[key](*args)
+
+
+@functools.lru_cache(maxsize=8)
+def _steps(plan: RunPlan, dim: int) -> _Steps:
+    return _Steps(plan, dim)
+
+
+def _rows(x: np.ndarray, g: np.ndarray) -> RunResult:
+    """History rows of candidates ``x`` ``(..., d)`` and host values ``g`` ``(...)``."""
+    return RunResult(
+        np.asarray(x, np.float32),
+        np.asarray(g, np.float32),
+        np.full(g.shape, np.nan, np.float32),
+        np.full(g.shape, -1, np.int32),
+        np.full(g.shape, -1, np.int32),
+    )
+
+
+class _HostRun:
+    """One :func:`tune_host` run: its carry, the rows told, the iteration under evaluation
+    (:attr:`pending`) and, with a ``path``, its checkpoint."""
+
+    def __init__(self, evaluate, task, plan, seed_list, report, path, stamp):
+        self.evaluate, self.task, self.plan, self.report = evaluate, task, plan, report
+        self.path, self.stamp = path, stamp
+        self.num_seeds, self.num_methods = len(seed_list), len(plan.methods)
+        self.steps = _steps(plan, task.space.ndim)
+        self.keys = jnp.stack([jax.random.key(s) for s in seed_list])
+        self.decode = jax.jit(task.decode)
+        self.carry = None
+        self.parts: list[RunResult] = []  # (seeds, methods, rows, ...) pieces
+        #: ``None``, or ``{"stage", "x", "g"}``: the iteration under evaluation, its
+        #: candidates and the values returned so far in call order.
+        self.pending: dict | None = None
+        self.evaluations = 0  # calls of evaluate this run holds (earlier calls' included)
+        self.saved = 0  # ... of which the checkpoint on disk holds
+
+    # -- the checkpoint ------------------------------------------------------------
+
+    def history(self) -> RunResult:
+        """The rows told, ``(seeds, methods, rows, ...)`` (no rows: empty arrays)."""
+        if self.parts:
+            return RunResult(*(np.concatenate(p, axis=2) for p in zip(*self.parts, strict=True)))
+        shape = (self.num_seeds, self.num_methods, 0)
+        return _rows(np.zeros((*shape, self.task.space.ndim)), np.zeros(shape))
+
+    def save(self) -> None:
+        """Write the checkpoint (with a ``path``): carry, rows told, pending values."""
+        if self.path is None:
+            return
+        pending = self.pending and {
+            "stage": self.pending["stage"],
+            "x": np.asarray(self.pending["x"]).tolist(),
+            "g": list(self.pending["g"]),
+        }
+        done = self.report.done
+        extra = {"iteration": done, "evaluations": self.evaluations, "pending": pending}
+        elapsed = self.report.finished[:done].copy()
+        checkpoint.save(self.path, self.carry, self.history(), elapsed, self.stamp | extra)
+        self.saved = self.evaluations
+
+    def resume(self, folder: Path, record: dict) -> None:
+        """Take over ``folder``'s checkpoint, if it has one this run may go on from.
+
+        Raises:
+            amppi.outer_loop.checkpoint.CheckpointError: as
+                :func:`amppi.tuning.storage.resumable` says, or the file is unreadable.
+        """
+        if storage.resumable(folder, record) is None:
+            return
+        template = self.steps.shapes("start", self.keys)
+        carry, history, elapsed, manifest = checkpoint.load(self.path, template)
+        self.carry = carry
+        self.parts = [history] if history.g.shape[2] else []
+        pending = manifest.get("pending")
+        if pending:
+            self.pending = {
+                "stage": pending["stage"],
+                "x": np.asarray(pending["x"], np.float32),
+                "g": [float(v) for v in pending["g"]],
+            }
+        self.evaluations = self.saved = int(manifest.get("evaluations", 0))
+        self.report.resume(np.asarray(elapsed, float))
+        so_far = [history.g.ravel(), np.asarray(self.pending["g"] if pending else [])]
+        self.report(np.zeros(0, int), np.concatenate(so_far))  # the best g so far
+
+    # -- the run -------------------------------------------------------------------
+
+    def _iteration(self) -> int:
+        """The iteration the carry is at (the next to tell)."""
+        return int(np.asarray(self.carry.iteration).reshape(-1)[0])
+
+    def _compile(self) -> None:
+        """Compile (and run ``start``, on a fresh run) what the rest of the run calls."""
+        keys, plan = self.keys, self.plan
+        carry = self.steps.shapes("start", keys)
+        told = 0 if self.carry is None else self._iteration()
+        design_left = plan.design_size > 0 and told == 0
+        asks_left = told < plan.iterations and plan.iterations > plan.design_size
+        if self.carry is not None and not design_left and not asks_left:
+            return  # complete: nothing to compile
+        with self.report.compiling("the optimisers' ask and tell"):
+            if self.carry is None:
+                self.steps.compile("start", keys)
+                self.carry = self.steps(self.report, "start", keys)
+            if design_left:
+                self.steps.compile("design_points", keys)
+                x = jax.ShapeDtypeStruct(
+                    (self.num_seeds, plan.design_size, self.task.space.ndim), jnp.float32
+                )
+                g = jax.ShapeDtypeStruct(x.shape[:-1], jnp.float32)
+                self.steps.compile("tell_design", carry, x, g)
+            if asks_left:
+                self.steps.compile("ask", carry)
+                asked_x, asked = self.steps.shapes("ask", carry)
+                g = jax.ShapeDtypeStruct(asked_x.shape[:-1], jnp.float32)
+                self.steps.compile("tell", asked, asked_x, g)
+
+    def _values(self, stage: str, x: np.ndarray) -> np.ndarray:
+        """``evaluate`` of every candidate of ``x``, those :attr:`pending` holds taken
+        from it, checkpointed after each call (but the last, which a tell follows).
+
+        Args:
+            stage: ``"design"``: ``x`` ``(seeds, num_initial, d)``, called point by point,
+                each for every seed (so that design iteration ``i`` finishes with its
+                ``seeds``-th call); ``"iteration"``: ``x`` ``(seeds, methods, batch, d)``,
+                called in that order.
+
+        Returns:
+            g, ``x``'s leading shape, float32.
+        """
+        order = np.swapaxes(x, 0, 1) if stage == "design" else x
+        flat = order.reshape(-1, x.shape[-1])
+        params, psi = jax.device_get(self.decode(jnp.asarray(flat)))
+        done = self.pending["g"] if self.pending is not None else []
+        self.pending = {"stage": stage, "x": x, "g": list(done)}
+        values = self.pending["g"]
+        per_point = self.plan.initial_design == "uniform" and stage == "design"
+        for i in range(len(values), flat.shape[0]):
+            phi_i = type(params)(*(float(v[i]) for v in params))
+            psi_i = type(psi)(*(np.asarray(v[i]) for v in psi))
+            values.append(_host_g(self.evaluate, phi_i, psi_i))
+            self.evaluations += 1
+            if per_point and (i + 1) % self.num_seeds == 0:  # design iteration i // S done
+                self.report(i // self.num_seeds, values[i + 1 - self.num_seeds : i + 1])
+            if i + 1 < flat.shape[0]:
+                self.save()
+        g = np.asarray(values, np.float32).reshape(order.shape[:-1])
+        return np.swapaxes(g, 0, 1) if stage == "design" else g
+
+    def run(self) -> None:
+        """The run from its start or its checkpoint to the last iteration."""
+        plan, report = self.plan, self.report
+        self._compile()
+        report.run_clock()
+        told, design = self._iteration(), plan.design_size
+        if told >= plan.iterations and self.pending is None:
+            return
+        if design and told == 0 and report.enabled:
+            print(
+                f"{report.label}: evaluating the initial design, {plan.num_initial} points x "
+                f"{counted(self.num_seeds, 'seed')}",
+                file=report.stream,
+                flush=True,
+            )
+        report.start()
+        if design and told == 0:
+            if self.pending is None:
+                x = np.asarray(self.steps(report, "design_points", self.keys))  # (S, n, d)
+            else:
+                x = self.pending["x"]
+            g = self._values("design", x)
+            if plan.initial_design == "worst":
+                worst = np.asarray(jax.vmap(worst_index)(jnp.asarray(g)))
+                x = x[np.arange(self.num_seeds), worst][:, None]
+                g = g[np.arange(self.num_seeds), worst][:, None]
+            self.carry = self.steps(report, "tell_design", self.carry, x, g)
+            told_rows = _rows(x, g)
+            self.parts.append(
+                RunResult(
+                    *(
+                        np.broadcast_to(a[:, None], (a.shape[0], self.num_methods, *a.shape[1:]))
+                        for a in told_rows
+                    )
+                )
+            )
+            self.pending = None
+            report(np.arange(design), g)
+            self.save()
+            told = design
+        for t in range(told, plan.iterations):
+            if self.pending is None:
+                x, self.carry = self.steps(report, "ask", self.carry)
+                x = np.asarray(x)  # (S, M, q, d)
+            else:
+                x = self.pending["x"]
+            g = self._values("iteration", x)
+            self.carry = self.steps(report, "tell", self.carry, x, g)
+            self.parts.append(
+                RunResult(
+                    *(
+                        a.reshape(self.num_seeds, self.num_methods, -1, *a.shape[3:])
+                        for a in _rows(x, g)
+                    )
+                )
+            )
+            self.pending = None
+            report(t, g)
+            self.save()
+
+
 def tune_host(
     evaluate: Callable[[Any, Any], float],
     system: str | Task | Env,
@@ -68,6 +360,7 @@ def tune_host(
     initial_design: str = "uniform",
     batch: int = 1,
     progress: bool = True,
+    out: str | Path | None = None,
     **task_fields: Any,
 ) -> TuneResult:
     """Tune phi and psi where g is a Python function: a simulator JAX cannot trace, a robot.
@@ -77,9 +370,10 @@ def tune_host(
     tell are compiled (:meth:`amppi.outer_loop.builder.RunPlan.steps`, the seeds vmapped,
     the methods in lock-step) and the loop runs in Python, calling
     ``evaluate(phi, psi)`` once per candidate: ``seeds x methods x batch`` calls per
-    iteration, the initial design's ``num_initial`` per seed (shared by its methods).
-    The asks use the same keys as :func:`tune`'s (a method whose asks ignore g, such
-    as ``random``, asks the same points).
+    iteration (seed-major, then method, then candidate), the initial design's
+    ``num_initial`` per seed (shared by its methods; point by point, each for every
+    seed). The asks use the same keys as :func:`tune`'s (a method whose asks ignore g,
+    such as ``random``, asks the same points).
 
     A sibling of :func:`tune` rather than an option of it: g is not compiled, so
     :func:`tune`'s evaluation sizes (``num_samples``, ``horizon``, ``num_episodes``,
@@ -95,7 +389,23 @@ def tune_host(
         system: the search space and the model for :meth:`TuneResult.controller`, as
             in :func:`tune` (a name, a ``Task``, or an ``Env`` with ``task_fields``).
         methods, iterations, seeds, options, num_initial, initial_design, batch,
-        progress, task_fields: as in :func:`tune`.
+            task_fields: as in :func:`tune`.
+        progress: as in :func:`tune`; the bar opens before the initial design (a line
+            says how many points it evaluates) and counts its iterations as they finish.
+        out: a folder for a run that continues: after every call of ``evaluate`` the
+            run's state (the optimisers' carry, the rows told, the values of the
+            iteration under way) is written to ``out/checkpoint.npz`` (atomically,
+            :func:`tune`'s format, :mod:`amppi.outer_loop.checkpoint`), and at the end
+            the result (:meth:`TuneResult.save`: ``results.csv``, ``manifest.json``). A
+            later call with the same settings and ``out`` goes on from the first
+            candidate not evaluated (none is evaluated twice) and returns the history an
+            uninterrupted call returns, bit for bit, given an ``evaluate`` that returns
+            the same g for the same (phi, psi); once the run is complete, it returns
+            that result without calling ``evaluate``. Settings are every argument but
+            ``evaluate`` and ``progress`` (:func:`amppi.tuning.storage.settings_record`):
+            ``evaluate`` is not compared, so that a run may go on with a fixed one (one
+            that computes another g mixes two objectives in one history). The folder is
+            locked for the call (:func:`amppi.records.lock.hold`).
 
     Returns:
         A :class:`TuneResult`; its history's ``g_std`` is NaN and its rollout counts
@@ -105,9 +415,16 @@ def tune_host(
         ValueError: as :func:`tune` does, and when ``evaluate`` returns something that
             is not a number (``None``, a string, a boolean, a finite value beyond
             float32's range).
+        amppi.outer_loop.checkpoint.CheckpointError: ``out`` holds a checkpoint made
+            under other settings, by :func:`tune`, or by other amppi code (every
+            difference named), an unreadable one, or another run's results without a
+            checkpoint.
+        amppi.records.lock.FolderLocked: another live process writes into ``out``.
         Exception: whatever ``evaluate`` raises (or a ``KeyboardInterrupt``) propagates
             with the iterations finished before it kept: its ``partial_result``
-            attribute is their :class:`TuneResult` (``None`` if none finished).
+            attribute is their :class:`TuneResult` (``None`` if none finished), and a
+            note says what was kept and, with ``out``, how to go on (every evaluation
+            returned before it is in the checkpoint).
 
     Warns:
         UserWarning: when some evaluations returned a non-finite g, with their count
@@ -119,6 +436,11 @@ def tune_host(
             return -abs(phi.temperature - 1.0) - float(np.sum(psi.std))
 
         result = amppi.tune_host(evaluate, "pendulum", "bore-mlp", iterations=20)
+
+    A run that continues (stop it, or let ``evaluate`` fail, and call again)::
+
+        result = amppi.tune_host(evaluate, "pendulum", "bore-mlp", iterations=50,
+                                 out="runs/pendulum-host")
     """
     task = as_task(system, **task_fields)
     seed_list = seeds_tuple(seeds)
@@ -126,98 +448,63 @@ def tune_host(
         raise ValueError(f"evaluate must be callable as evaluate(phi, psi), got {evaluate!r}")
     config = EvalConfig().resolve(task)
     plan = make_plan(task, methods, options, iterations, num_initial, initial_design, batch)
-    steps = plan.steps(task.space.ndim)
-    keys = jnp.stack([jax.random.key(s) for s in seed_list])
+    folder = None if out is None else storage.run_folder(out)
+    record = storage.settings_record(task, plan, config, seed_list, runner="tune_host")
     label = "tune_host " + run_label(task.name, len(plan.methods), len(seed_list), batch)
     report = Progress(iterations, label, progress)
-    num_seeds, num_methods, design = len(seed_list), len(plan.methods), plan.design_size
-    decode = jax.jit(task.decode)
-
-    def scores(x: np.ndarray) -> np.ndarray:
-        """``evaluate`` of every ``(..., d)`` point, ``(...)``."""
-        flat = x.reshape(-1, x.shape[-1])
-        params, psi = jax.device_get(decode(jnp.asarray(flat)))
-        g = [
-            _host_g(
-                evaluate,
-                type(params)(*(float(v[i]) for v in params)),
-                type(psi)(*(np.asarray(v[i]) for v in psi)),
-            )
-            for i in range(flat.shape[0])
-        ]
-        return np.asarray(g, np.float32).reshape(x.shape[:-1])
-
-    def rows(x: np.ndarray, g: np.ndarray) -> RunResult:
-        return RunResult(
-            x,
-            g,
-            np.full(g.shape, np.nan, np.float32),
-            np.full(g.shape, -1, np.int32),
-            np.full(g.shape, -1, np.int32),
-        )
-
-    parts = []  # (seeds, methods, rows, ...) pieces, one per finished iteration
+    stamp = {
+        "settings": record,
+        "code": provenance.code_record(),
+        "iterations": plan.iterations,
+        "evaluate": provenance.jsonable(evaluate),  # for the record, not compared
+    }
+    path = None if folder is None else folder / storage.CHECKPOINT_FILE
+    run = _HostRun(evaluate, task, plan, seed_list, report, path, stamp)
+    held = contextlib.nullcontext() if folder is None else lock.hold(folder)
     try:
-        with report.compiling():
-            start = jax.jit(jax.vmap(steps.start)).lower(keys).compile()
-            carry = start(keys)
-            ask = jax.jit(jax.vmap(steps.ask)).lower(carry).compile()
-            asked_x, asked = jax.eval_shape(jax.vmap(steps.ask), carry)
-            g_shape = jax.ShapeDtypeStruct(asked_x.shape[:-1], jnp.float32)
-            tell = jax.jit(jax.vmap(steps.tell)).lower(asked, asked_x, g_shape).compile()
-        report.run_clock()
-        if design:
-            points = np.asarray(jax.jit(jax.vmap(steps.design_points))(keys))  # (S, n, d)
-            g = scores(points)
-            if plan.initial_design == "worst":
-                worst = np.asarray(jax.vmap(worst_index)(jnp.asarray(g)))
-                points = points[np.arange(num_seeds), worst][:, None]
-                g = g[np.arange(num_seeds), worst][:, None]
-            carry = jax.jit(jax.vmap(steps.tell_design))(carry, jnp.asarray(points), g)
-            told = rows(points, g)
-            parts.append(
-                RunResult(
-                    *(
-                        np.broadcast_to(a[:, None], (a.shape[0], num_methods, *a.shape[1:]))
-                        for a in told
-                    )
-                )
-            )
-            report(np.arange(design), g)
-        report.start()
-        for t in range(design, iterations):
-            x, carry = ask(carry)
-            x = np.asarray(x)  # (S, M, q, d)
-            g = scores(x)
-            carry = tell(carry, jnp.asarray(x), g)
-            parts.append(
-                RunResult(
-                    *(a.reshape(num_seeds, num_methods, -1, *a.shape[3:]) for a in rows(x, g))
-                )
-            )
-            report(t, g)
-    except BaseException as error:  # the user's simulator, or Ctrl-C: keep what finished
+        with held:
+            if folder is not None:
+                run.resume(folder, record)
+            try:
+                run.run()
+            except BaseException as error:  # the user's simulator, or Ctrl-C: keep what finished
+                report.close()
+                error.partial_result = _result(task, plan, seed_list, config, run, report)
+                error.add_note(_note(error.partial_result, run, folder))
+                raise
+            result = _result(task, plan, seed_list, config, run, report)
+            report.close()
+            if folder is not None:
+                result.save(folder)
+    finally:
         report.close()
-        error.partial_result = _result(task, plan, seed_list, config, parts, report)
-        done = 0 if error.partial_result is None else error.partial_result.history.g.shape[-1]
-        error.add_note(
-            f"amppi.tune_host: the {done} finished evaluation rows per method and seed are "
-            "in this exception's partial_result"
-        )
-        raise
-    report.close()
-    result = _result(task, plan, seed_list, config, parts, report)
     line = failure_warning(plan.names, result.history.g)
     if line is not None:
         warnings.warn(f"tune_host: {line}", stacklevel=2)
     return result
 
 
-def _result(task, plan, seed_list, config, parts, report) -> TuneResult | None:
-    """The :class:`TuneResult` of the finished iterations' ``parts`` (``None``: none)."""
-    if not parts:
+def _result(task, plan, seed_list, config, run: _HostRun, report) -> TuneResult | None:
+    """The :class:`TuneResult` of the rows ``run`` has told (``None``: none)."""
+    if not run.parts:
         return None
-    history = RunResult(
-        *(np.swapaxes(np.concatenate(leaves, axis=2), 0, 1) for leaves in zip(*parts, strict=True))
-    )
+    history = RunResult(*(np.swapaxes(a, 0, 1) for a in run.history()))
     return make_result(task, plan, seed_list, config, history, report)
+
+
+def _note(partial: TuneResult | None, run: _HostRun, folder: Path | None) -> str:
+    """What an interrupted run kept, and (with ``folder``) how to go on."""
+    done = 0 if partial is None else partial.history.g.shape[-1]
+    line = (
+        f"amppi.tune_host: the {done} finished evaluation rows per method and seed are "
+        "in this exception's partial_result"
+    )
+    if folder is None:
+        return line + "; give out=FOLDER to keep a run that a later call goes on from"
+    if run.saved == 0:
+        return line + f"; {folder} holds no evaluation yet: a later call starts anew"
+    return (
+        f"{line}; {counted(run.saved, 'evaluation')} are saved in "
+        f"{folder / storage.CHECKPOINT_FILE}: call tune_host again with the same settings "
+        f"and out={str(folder)!r} to go on from evaluation {run.saved + 1}"
+    )

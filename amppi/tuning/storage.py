@@ -1,5 +1,5 @@
 """A :class:`~amppi.tuning.TuneResult` on disk, in a sweep's own files, and the checkpoint
-of a run that continues (``amppi.tune(..., out=folder)``).
+of a run that continues (``amppi.tune(..., out=folder)``, ``amppi.tune_host(..., out=folder)``).
 
 ``results.csv`` in :data:`amppi.records.rows.COLUMNS` and ``manifest.json``
 (:func:`amppi.records.manifest.run_manifest`, ``config.source`` :data:`SOURCE`, and the
@@ -8,7 +8,8 @@ experiments.stats`` read a saved folder as they read a sweep's.
 
 A run given ``out`` also keeps ``checkpoint.npz`` there (:data:`CHECKPOINT_FILE`,
 :mod:`amppi.outer_loop.checkpoint`'s format, the sweep's), with its settings record
-(:func:`settings_record`); :func:`resumable` says whether a call may go on from it.
+(:func:`settings_record`, which names the function that wrote it: ``tune`` or
+``tune_host``); :func:`resumable` says whether a call may go on from it.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ RESULTS_FILE = "results.csv"
 MANIFEST_FILE = "manifest.json"
 #: ``manifest.json``'s ``config.source`` for a saved :class:`~amppi.tuning.TuneResult`.
 SOURCE = "amppi.tune"
-#: The checkpoint a run given ``out`` keeps in that folder after every chunk.
+#: The checkpoint a run given ``out`` keeps in that folder (``tune``: after every chunk;
+#: ``tune_host``: after every evaluation).
 CHECKPOINT_FILE = "checkpoint.npz"
 
 
@@ -169,17 +171,26 @@ def load(cls: type[Result], folder: str | Path, task: Task | None = None) -> Res
     )
 
 
-def settings_record(task: Task, plan: RunPlan, config: EvalConfig, seeds: tuple[int, ...]) -> dict:
-    """All that shapes a compiled run's numbers, as JSON types (compared on resume).
+def settings_record(
+    task: Task,
+    plan: RunPlan,
+    config: EvalConfig,
+    seeds: tuple[int, ...],
+    runner: str = "tune",
+) -> dict:
+    """All that shapes a run's numbers, as JSON types (compared on resume).
 
-    The task's fields (ranges, true theta, sizes; a user's ``Env`` by its functions'
-    qualified names), the evaluation sizes, the iterations, the initial design, the
-    batch, each method's random stream, factory and options, and the seeds. Chunking,
-    progress and callbacks change no number and are not part of it.
+    The function that runs it (``runner``: ``"tune"`` or ``"tune_host"``, whose carries
+    and checkpoints differ), the task's fields (ranges, true theta, sizes; a user's
+    ``Env`` by its functions' qualified names), the evaluation sizes, the iterations,
+    the initial design, the batch, each method's random stream, factory and options,
+    and the seeds. Chunking, progress and callbacks change no number and are not part
+    of it; nor is ``tune_host``'s ``evaluate``, which a run may go on with after a fix.
     """
     fields = {f.name: getattr(task, f.name) for f in dataclasses.fields(task)}
     return provenance.jsonable(
         {
+            "runner": runner,
             "system": fields,
             "evaluation": dataclasses.asdict(config),
             "iterations": plan.iterations,
@@ -231,9 +242,11 @@ def resumable(folder: Path, record: dict) -> dict | None:
             f"code: amppi sources {there[:12]} there, {provenance.code_fingerprint()[:12]} now"
         )
     if found:
+        runner = manifest.get("settings", {}).get("runner", "tune")  # the one that made it
         raise checkpoint.CheckpointError(
             f"{path}: checkpoint of another run, at iteration {manifest.get('iteration')} of "
-            f"{manifest.get('settings', {}).get('iterations')}: {'; '.join(found)}. Call tune "
-            "with the settings it was made with to go on, or give another out to start anew"
+            f"{manifest.get('settings', {}).get('iterations')}: {'; '.join(found)}. Call "
+            f"{runner} with the settings it was made with to go on, or give another out to "
+            "start anew"
         )
     return manifest
