@@ -1,35 +1,153 @@
 """A results folder's ``manifest.json``: the run's settings, what it ran on, its timings.
 
-One record for the sweep (``python -m experiments.sweep``) and for
+One record for the sweep (``python -m experiments.sweep``, which adds its resolved
+settings, options and processes, :mod:`amppi.study.manifest`) and for
 :meth:`amppi.tuning.TuneResult.save`, so that the report and the statistics read either.
+
+The code that ran is the SHA-256 of the ``amppi`` sources this process imported
+(:func:`amppi.records.provenance.code_fingerprint`); :func:`code_that_ran` adds the
+checkout's HEAD and whether HEAD's sources are that code (:func:`checkout_record`), so
+that a dirty or stale checkout is told apart from the code that made the numbers.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from collections.abc import Mapping
-from pathlib import Path
+import subprocess
+from collections.abc import Iterable, Mapping
+from pathlib import Path, PurePosixPath
 from typing import Any
 
+import amppi
 from amppi.records import host, provenance
 from amppi.records.atomic import write_atomic
 
-__all__ = ["run_manifest", "write_manifest"]
+__all__ = [
+    "checkout_record",
+    "code_that_ran",
+    "head_sources",
+    "run_manifest",
+    "sources_digest",
+    "write_manifest",
+]
+
+
+def sources_digest(files: Iterable[tuple[str, bytes]]) -> str:
+    """SHA-256 over ``(relative posix path, bytes)`` pairs, in path order, as
+    :func:`amppi.records.provenance.code_fingerprint` hashes the package's ``.py`` files.
+
+    Args:
+        files: each source's path relative to the package folder and its contents.
+
+    Returns:
+        The hex digest (64 characters).
+    """
+    digest = hashlib.sha256()
+    for name, data in sorted(files, key=lambda item: PurePosixPath(item[0]).parts):
+        digest.update(name.encode() + b"\0")
+        digest.update(data + b"\0")
+    return digest.hexdigest()
+
+
+def _git(folder: Path, *args: str, stdin: bytes | None = None) -> bytes | None:
+    """``git args`` run in ``folder``: its stdout, or ``None`` if git fails or is absent."""
+    try:
+        done = subprocess.run(
+            ["git", *args], input=stdin, capture_output=True, check=True, cwd=folder
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return done.stdout
+
+
+def _blobs(folder: Path, objects: list[str]) -> list[bytes] | None:
+    """The contents of the git blobs ``objects`` (hex names), read in one ``cat-file``."""
+    out = _git(folder, "cat-file", "--batch", stdin="".join(f"{o}\n" for o in objects).encode())
+    if out is None:
+        return None
+    contents, at = [], 0
+    for _ in objects:
+        header_end = out.index(b"\n", at)
+        size = int(out[at:header_end].split()[2])
+        contents.append(out[header_end + 1 : header_end + 1 + size])
+        at = header_end + 1 + size + 1
+    return contents
+
+
+def head_sources(package: Path) -> list[tuple[str, bytes]] | None:
+    """The ``.py`` files under ``package`` as the checkout's HEAD holds them.
+
+    Args:
+        package: a folder inside a git work tree (the ``amppi`` package's).
+
+    Returns:
+        ``(path relative to package, bytes)`` per committed ``.py`` file, or ``None``
+        when ``package`` is in no git checkout, HEAD is unborn, or git is absent.
+    """
+    listing = _git(package, "ls-tree", "-r", "-z", "HEAD", "--", ".")
+    if listing is None:
+        return None
+    names, objects = [], []
+    for entry in filter(None, listing.decode().split("\0")):
+        meta, name = entry.split("\t", 1)
+        mode, kind, obj = meta.split()
+        if kind == "blob" and mode != "120000" and name.endswith(".py"):
+            names.append(name)
+            objects.append(obj)
+    contents = _blobs(package, objects)
+    return None if contents is None else list(zip(names, contents, strict=True))
+
+
+def checkout_record(package: Path, fingerprint: str) -> dict | None:
+    """The git checkout holding ``package``, and whether its HEAD is the code that ran.
+
+    Args:
+        package: the folder of the sources that ran.
+        fingerprint: their SHA-256 (:func:`sources_digest` of the files on disk).
+
+    Returns:
+        ``None`` when ``package`` is in no git checkout (nothing is guessed), else
+        ``{"commit": HEAD, "dirty": any tracked file differs from HEAD, "head_amppi_sha256":
+        the same digest over HEAD's sources, "head_is_code": whether it equals
+        ``fingerprint``}``; ``head_is_code`` is false for a dirty or stale checkout whose
+        sources differ from HEAD's (untracked ``.py`` files included).
+    """
+    commit = _git(package, "rev-parse", "HEAD")
+    if commit is None:
+        return None
+    status = _git(package, "status", "--porcelain", "--untracked-files=no")
+    committed = head_sources(package)
+    head_sha = None if committed is None else sources_digest(committed)
+    return {
+        "commit": commit.decode().strip(),
+        "dirty": None if status is None else bool(status.strip()),
+        "head_amppi_sha256": head_sha,
+        "head_is_code": None if head_sha is None else head_sha == fingerprint,
+    }
+
+
+def code_that_ran() -> dict:
+    """This process's code: ``{"amppi_sha256", "git"}``, ``git`` :func:`checkout_record`
+    of the imported ``amppi`` package (``None`` outside a git checkout)."""
+    fingerprint = provenance.code_fingerprint()
+    package = Path(amppi.__file__).resolve().parent
+    return {"amppi_sha256": fingerprint, "git": checkout_record(package, fingerprint)}
 
 
 def run_manifest(config: Mapping[str, Any], timings: Mapping[str, Any]) -> dict:
     """What a results folder's ``manifest.json`` holds: the run's ``config`` and
-    ``timings``, the library versions, the devices, the git revision, the amppi sources'
-    fingerprint and ``XLA_FLAGS`` (:mod:`amppi.records.host`,
-    :func:`amppi.records.provenance.code_record`).
+    ``timings``, the library versions, the devices, ``git_revision`` (the checkout's
+    HEAD when written, :func:`amppi.records.host.git_revision`), ``code`` (the code
+    that ran, :func:`code_that_ran`) and ``XLA_FLAGS``.
     """
     return {
         "config": dict(config),
         "versions": host.versions(),
         "device": host.description(),
         "git_revision": host.git_revision(),
-        "code": provenance.code_record(),
+        "code": code_that_ran(),
         "xla_flags": os.environ.get("XLA_FLAGS"),
         "timings": dict(timings),
     }

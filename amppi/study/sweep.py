@@ -8,8 +8,9 @@ and the seeds are a ``vmap``. The run advances in compiled chunks of
 ``OUT/checkpoints/``, so a killed sweep loses at most the chunk in flight and a rerun
 into the same folder resumes bit-identically (:mod:`amppi.study.resume`; the paper's
 GP-BO pre-collection likewise, :mod:`amppi.study.pre_collection`). Each finished cell is
-written atomically to ``OUT/cells/`` with a record of its settings; at the end
-``results.csv``, ``manifest.json``, ``figure3.png``, ``table2.md`` and ``stats.md`` are
+written atomically to ``OUT/cells/`` with a record of its settings; ``manifest.json``
+gets each process's entry when it starts and ends (:mod:`amppi.study.manifest`); at the end
+``results.csv``, the whole manifest, ``figure3.png``, ``table2.md`` and ``stats.md`` are
 written from every finished cell (:func:`amppi.study.report.write_outputs`).
 
 One sweep writes into a folder at a time (``OUT/.lock``, :mod:`amppi.records.lock`);
@@ -32,7 +33,6 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict
 from pathlib import Path
 
 from amppi.workarounds import xla_flags  # noqa: E402
@@ -46,9 +46,9 @@ import numpy as np  # noqa: E402
 from amppi import multi_device  # noqa: E402
 from amppi.outer_loop import RunResult  # noqa: E402
 from amppi.outer_loop.builder import RunPlan, resolve_methods  # noqa: E402
-from amppi.records import atomic, lock, provenance  # noqa: E402
+from amppi.records import atomic, host, lock, provenance  # noqa: E402
 from amppi.records import rows as result_rows  # noqa: E402
-from amppi.records.manifest import run_manifest, write_manifest  # noqa: E402
+from amppi.records.manifest import code_that_ran  # noqa: E402
 from amppi.study import (  # noqa: E402
     cell_groups,
     checkpoint,
@@ -66,6 +66,7 @@ from amppi.study.config import (  # noqa: E402
     EXIT_USAGE,
     SweepConfig,
 )
+from amppi.study.manifest import recorded_process  # noqa: E402
 from amppi.study.outcome import nonfinite, summary  # noqa: E402
 from amppi.study.output_folder import (  # noqa: E402
     OutputFolderError,
@@ -358,6 +359,8 @@ def run_group(
         "seeds": list(seeds),
         "compile_s": compile_s,
         "run_s": run_s,
+        "device": host.description(),
+        "code": code_that_ran(),
     }
 
 
@@ -399,9 +402,6 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
     """:func:`run_sweep`'s work, ``out_dir``'s lock held."""
     budget = Budget(config.time_budget, stop)
     atomic.remove_stale_temporaries(out_dir)
-    manifest_path = out_dir / "manifest.json"
-    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-    timings = manifest.get("timings", {})
     cells = cell_groups.cells(config)
     resume.check_finished_cells(config, out_dir)  # before spending compute
     groups = plan_groups(config, out_dir, executors.GROUPING[config.executor])
@@ -422,13 +422,13 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
         on_stall=on_stall if config.executor == "local" else None,
         budget=budget if config.executor == "local" else None,
     )
-    for timing in executors.run(config.executor, work, groups, config.address, config.progress):
-        timings.setdefault(timing["system"], []).append(timing)
-    budget.stop.check("every cell is finished, the outputs are not written")
-    rows = result_rows.merge_cells(
-        out_dir, cells, config.iterations, config.design_size(), config.batch
-    )
-    write_manifest(manifest_path, run_manifest(asdict(config), timings))
+    with recorded_process(config, out_dir, groups) as process:  # its entry in manifest.json
+        for timing in executors.run(config.executor, work, groups, config.address, config.progress):
+            process.timings.append(timing)
+        budget.stop.check("every cell is finished, the outputs are not written")
+        rows = result_rows.merge_cells(
+            out_dir, cells, config.iterations, config.design_size(), config.batch
+        )
     results_csv = out_dir / "results.csv"
     report.write_outputs(rows, out_dir, [report.source(results_csv, len(rows))])
     warnings, _ = nonfinite(config, rows)
