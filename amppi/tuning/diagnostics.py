@@ -16,13 +16,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:
     from amppi.analysis.stats.boundary import BoundaryShare
-    from amppi.tuning.result import TuneResult
+
+#: A :class:`~amppi.tuning.result.TuneResult` (not imported: the result imports this module).
+TuneResult = Any
 
 __all__ = ["TOLERANCE", "MethodHealth", "diagnose", "host_side", "lines"]
 
