@@ -96,12 +96,33 @@ def save(
     atomic.write_atomic_bytes(path, buffer.getvalue())
 
 
+#: How every ``.npz`` (a zip archive with at least one member) begins.
+_ZIP_MAGIC = b"PK\x03\x04"
+#: What each :class:`CheckpointError` on an unreadable file says to do.
+_FIX = "delete it to restart from iteration 0"
+
+
 def _open(path: Path):
+    """The checkpoint at ``path`` as an open ``NpzFile``.
+
+    Raises:
+        CheckpointError: the file cannot be read, is empty, is not an ``.npz`` archive
+            (garbage, or another kind of file), or is a truncated or corrupt one; one
+            line naming it and the fix.
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(_ZIP_MAGIC))
+    except OSError as error:
+        raise CheckpointError(f"{path}: cannot be read ({error.strerror}); {_FIX}") from None
+    if head != _ZIP_MAGIC:
+        what = "it is empty" if not head else "it is not an .npz archive"
+        raise CheckpointError(f"{path}: not a valid checkpoint ({what}); {_FIX}")
     try:
         return np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise CheckpointError(
-            f"{path}: truncated or corrupt ({error}); delete it to restart from iteration 0"
+            f"{path}: truncated or corrupt, not a valid checkpoint ({error}); {_FIX}"
         ) from None
 
 
@@ -110,22 +131,31 @@ def _member(path: Path, archive, name: str) -> np.ndarray:
         return archive[name]
     except (KeyError, OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise CheckpointError(
-            f"{path}: truncated or corrupt (member {name!r}: {error}); delete it to restart "
-            "from iteration 0"
+            f"{path}: truncated or corrupt, not a valid checkpoint (member {name!r}: "
+            f"{error}); {_FIX}"
         ) from None
 
 
 def read_manifest(path: Path) -> dict:
-    """The manifest of the checkpoint at ``path`` (its arrays are not read)."""
+    """The manifest of the checkpoint at ``path`` (its arrays are not read).
+
+    Raises:
+        CheckpointError: the file is not a valid checkpoint (unreadable, empty, not an
+            ``.npz``, truncated, corrupt, no readable manifest) or of another format.
+    """
     with _open(path) as archive:
         raw = _member(path, archive, "manifest")
     try:
         manifest = json.loads(raw.tobytes().decode())
     except (UnicodeDecodeError, ValueError) as error:
-        raise CheckpointError(f"{path}: corrupt manifest ({error})") from None
-    if manifest.get("format") != FORMAT:
         raise CheckpointError(
-            f"{path}: checkpoint format {manifest.get('format')!r}, this code reads {FORMAT}"
+            f"{path}: not a valid checkpoint (corrupt manifest: {error}); {_FIX}"
+        ) from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        found = manifest.get("format") if isinstance(manifest, dict) else None
+        raise CheckpointError(
+            f"{path}: checkpoint format {found!r}, this code reads {FORMAT}; finish it "
+            f"with the amppi that wrote it, or {_FIX}"
         )
     return manifest
 
@@ -142,8 +172,8 @@ def load(path: Path, template: PyTree) -> tuple[PyTree, RunResult, np.ndarray, d
         ``(carry, history, elapsed, manifest)``, the carry as host arrays (keys typed).
 
     Raises:
-        CheckpointError: the file is truncated or corrupt, or its carry does not have
-            the template's structure (named by leaf path).
+        CheckpointError: the file is not a valid checkpoint (as :func:`read_manifest`),
+            or its carry does not have the template's structure (named by leaf path).
     """
     manifest = read_manifest(path)
     flat, treedef = jax.tree_util.tree_flatten_with_path(template)

@@ -4,15 +4,25 @@ An interrupted writer leaves the old file or the new one, never half of one
 (``os.replace`` is atomic within a file system); the new file gets the permissions of
 any new file (``0666`` less the umask). What a killed writer leaves behind is a
 temporary file named ``.tmp-*``, which :func:`remove_stale_temporaries` deletes.
+Text (:func:`write_atomic`), bytes (:func:`write_atomic_bytes`) and matplotlib figures
+(:func:`write_atomic_figure`, rendered in memory first) all go through the same rename.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
-__all__ = ["TEMP_PREFIX", "remove_stale_temporaries", "write_atomic", "write_atomic_bytes"]
+__all__ = [
+    "TEMP_PREFIX",
+    "remove_stale_temporaries",
+    "write_atomic",
+    "write_atomic_bytes",
+    "write_atomic_figure",
+]
 
 #: The name prefix of a temporary file not yet renamed into place.
 TEMP_PREFIX = ".tmp-"
@@ -53,6 +63,30 @@ def write_atomic_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_atomic_figure(path: Path, figure: Any, **options: Any) -> None:
+    """Write a matplotlib ``figure`` to ``path`` whole or not at all.
+
+    The figure is rendered in memory (``figure.savefig``), then written by
+    :func:`write_atomic_bytes`, so a full disk or a kill leaves the previous file (or
+    none), never a truncated image.
+
+    Args:
+        path: the image file; its suffix names the format (``.png``, ``.pdf``, ``.svg``,
+            ...) unless ``options`` gives ``format``.
+        figure: anything with matplotlib's ``savefig(file, format=..., **options)``.
+        **options: passed to ``savefig`` (``dpi``, ``bbox_inches``, ...).
+
+    Raises:
+        ValueError: matplotlib does not know the format (nothing is written).
+        OSError: the folder cannot be written (the old file, if any, is kept).
+    """
+    path = Path(path)
+    options.setdefault("format", path.suffix.lstrip(".") or None)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, **options)
+    write_atomic_bytes(path, buffer.getvalue())
 
 
 def remove_stale_temporaries(root: Path) -> int:

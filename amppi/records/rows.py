@@ -2,9 +2,11 @@
 
 Every file is written atomically (:mod:`amppi.records.atomic`). A cell file that exists
 and validates is finished; resume skips it. Beside each cell's CSV, ``seed<k>.json``
-records the settings it was computed under (written first: a CSV without it predates the
-records and is refused). A cell file that does not validate raises :class:`ResultsError`
-naming the file and what is wrong, and is never dropped silently.
+records the settings it was computed under and the sha256 of the CSV's bytes
+(:data:`ROWS_SHA256`; written first: a CSV without it predates the records and is
+refused). A cell file that does not validate, or whose bytes no longer match the
+recorded sha256 (an edited g, a damaged file), raises :class:`ResultsError` naming the
+file and what is wrong, and is never dropped silently.
 
 Columns: system, method, seed, iteration, batch_index, g (the mean episode return),
 g_std (the std of the episode returns), x (the unit-cube point, JSON list), phi and psi
@@ -21,6 +23,7 @@ and ``batch_index`` is 0; with ``--batch q`` an iteration after the initial desi
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 from collections.abc import Iterable, Sequence
@@ -30,8 +33,10 @@ from amppi.records.atomic import write_atomic
 
 __all__ = [
     "COLUMNS",
+    "ROWS_SHA256",
     "ResultsError",
     "cell_path",
+    "check_rows_sha256",
     "merge_cells",
     "read_cell",
     "read_results",
@@ -60,6 +65,8 @@ COLUMNS = (
 )
 #: The columns of files written before ``batch_index`` existed (one row per iteration).
 LEGACY_COLUMNS = tuple(c for c in COLUMNS if c != "batch_index")
+#: The key of a cell's JSON that holds the sha256 (hex) of its CSV's bytes.
+ROWS_SHA256 = "rows_sha256"
 
 
 class ResultsError(RuntimeError):
@@ -100,9 +107,18 @@ def to_csv(rows: Iterable[dict]) -> str:
 
 
 def write_cell(path: Path, rows: Sequence[dict], settings: dict) -> None:
-    """Write a finished cell: its settings record first, then its rows (which finish it)."""
-    write_atomic(settings_path(path), json.dumps(settings, indent=1, sort_keys=True) + "\n")
-    write_atomic(path, to_csv(rows))
+    """Write a finished cell: its record first, then its rows (which finish it).
+
+    Args:
+        path: the cell's CSV (:func:`cell_path`).
+        rows: its rows (:func:`to_csv`).
+        settings: the record written beside it (:func:`settings_path`), to which
+            :data:`ROWS_SHA256`, the sha256 of the CSV's bytes, is added.
+    """
+    text = to_csv(rows)
+    record = {**settings, ROWS_SHA256: hashlib.sha256(text.encode()).hexdigest()}
+    write_atomic(settings_path(path), json.dumps(record, indent=1, sort_keys=True) + "\n")
+    write_atomic(path, text)
 
 
 def read_settings(cell: Path) -> dict:
@@ -138,12 +154,25 @@ def _parse_row(path: Path, line: int, raw: dict) -> dict:
     return row
 
 
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as error:
+        raise ResultsError(f"{path}: cannot be read ({error})") from None
+
+
 def read_rows(path: Path) -> list[dict]:
     """Parse a results CSV, raising :class:`ResultsError` on any malformed content."""
+    return _parse_rows(path, _read_bytes(path))
+
+
+def _parse_rows(path: Path, data: bytes) -> list[dict]:
+    """The rows of the results CSV ``data`` read from ``path`` (named in errors)."""
     try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as error:
+        text = data.decode()
+    except UnicodeDecodeError as error:
         raise ResultsError(f"{path}: cannot be read ({error})") from None
+    text = text.replace("\r\n", "\n").replace("\r", "\n")  # universal newlines
     if not text.endswith("\n"):
         raise ResultsError(f"{path}: truncated (no final newline); delete it to rerun")
     reader = csv.DictReader(io.StringIO(text))
@@ -170,8 +199,16 @@ def read_cell(
 ) -> list[dict]:
     """Read and validate a finished cell: its rows of iterations 0..n-1, as
     :func:`row_index` of ``(iterations, design, batch)`` orders them (one per iteration
-    at ``batch`` 1)."""
-    rows = read_rows(path)
+    at ``batch`` 1).
+
+    Raises:
+        ResultsError: the CSV is truncated or malformed, holds other rows than
+            expected, or its bytes differ from the sha256 its JSON records (an edited
+            or damaged file; :func:`check_rows_sha256`).
+    """
+    data = _read_bytes(path)
+    rows = _parse_rows(path, data)
+    check_rows_sha256(path, data)
     keys = {(r["system"], r["method"], r["seed"]) for r in rows}
     if keys != {(system, method, seed)}:
         raise ResultsError(
@@ -191,6 +228,29 @@ def read_cell(
             f"iteration {iterations - 1}; delete it (or pass the settings it was run with)"
         )
     return rows
+
+
+def check_rows_sha256(path: Path, data: bytes) -> None:
+    """Check a cell's CSV bytes ``data`` against the sha256 its JSON records.
+
+    A cell without a JSON, or whose JSON predates :data:`ROWS_SHA256`, is not checked
+    (:func:`read_settings` refuses the former where settings matter).
+
+    Raises:
+        ResultsError: the JSON is unreadable, or the sha256 differs: one line naming the
+            CSV and how to recompute it.
+    """
+    if not settings_path(path).exists():
+        return
+    record = read_settings(path)
+    recorded = record.get(ROWS_SHA256) if isinstance(record, dict) else None
+    found = hashlib.sha256(data).hexdigest()
+    if recorded is not None and recorded != found:
+        raise ResultsError(
+            f"{path}: edited or damaged since it was written (its sha256 is {found[:12]}, "
+            f"{settings_path(path).name} records {str(recorded)[:12]}); delete it and "
+            f"{settings_path(path).name} to recompute the cell, or put the original back"
+        )
 
 
 def merge_cells(

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from amppi.study import report
 from amppi.study.config import SweepConfig
 
-__all__ = ["nonfinite", "summary"]
+__all__ = ["failure_line", "nonfinite", "summary"]
 
 
 def _rollouts_per_evaluation(config: SweepConfig, system: str) -> int:
@@ -59,20 +61,78 @@ def nonfinite(config: SweepConfig, rows: Sequence[dict]) -> tuple[list[str], lis
     return warnings, failed
 
 
-def summary(rows: Sequence[dict], out: str) -> str:
-    """The sweep's closing lines (stdout): where its outputs are, each method's best g.
+def _recorded_rollouts(out: str | Path) -> dict[str, int]:
+    """K x n_e x n_s per system, from the ``settings`` of ``out/manifest.json``
+    (:func:`amppi.study.manifest.system_settings`); ``{}`` where it is missing or unreadable."""
+    try:
+        settings = json.loads((Path(out) / "manifest.json").read_text()).get("settings") or {}
+        return {
+            system: int(s["num_samples"]) * int(s["num_episodes"]) * int(s["episode_length"])
+            for system, s in settings.items()
+        }
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return {}
+
+
+def _share(count: int, total: int | None, what: str) -> str:
+    """``"A of B WHAT (P %)"``, or ``"A WHAT"`` without a total."""
+    if not total:
+        return f"{count} {what}"
+    return f"{count} of {total} {what} ({100 * count / total:.3g} %)"
+
+
+def failure_line(rows: Sequence[dict], rollouts_per_evaluation: int | None) -> str | None:
+    """One method's non-finite evaluations and rollouts as one line, ``None`` if none.
+
+    Args:
+        rows: the method's rows on one system (every seed), with ``g`` and (where
+            present) ``nonfinite_rollouts``.
+        rollouts_per_evaluation: K x n_e x n_s, the rollouts behind one evaluation;
+            ``None``: the rollouts are counted without their share.
+
+    Returns:
+        ``"non-finite: g in A of B evaluations (P %), R of T rollouts (Q %)"``, each part
+        only where its count is non-zero; ``None`` where both are zero.
+    """
+    bad_g = sum(not np.isfinite(r["g"]) for r in rows)
+    bad_rollouts = sum(int(r.get("nonfinite_rollouts", 0)) for r in rows)
+    parts = []
+    if bad_g:
+        parts.append("g in " + _share(bad_g, len(rows), "evaluations"))
+    if bad_rollouts:
+        total = rollouts_per_evaluation * len(rows) if rollouts_per_evaluation else None
+        parts.append(_share(bad_rollouts, total, "rollouts"))
+    return f"non-finite: {', '.join(parts)}" if parts else None
+
+
+def summary(rows: Sequence[dict], out: str, config: SweepConfig | None = None) -> str:
+    """The sweep's closing lines (stdout): where its outputs are, each method's best g,
+    and its failed evaluations.
 
     Per system, each method's best g over its seeds and iterations, and the mean over
-    seeds of each seed's best; methods in the order of the rows.
+    seeds of each seed's best; methods in the order of the rows. Below a method with
+    any non-finite g or rollout, one line with their counts and shares
+    (:func:`failure_line`): of its evaluations (seeds x evaluations per cell), and of
+    its rollouts (evaluations x K x n_e x n_s).
+
+    Args:
+        rows: the sweep's rows (:func:`amppi.study.sweep.run_sweep`'s), with ``system``,
+            ``method``, ``seed``, ``g`` and ``nonfinite_rollouts`` (0 where absent).
+        out: the run folder, as named on the first line.
+        config: the sweep, for the rollouts behind one evaluation; ``None`` reads them
+            from ``out/manifest.json``'s ``settings`` (rollouts without a share where
+            it has none).
     """
     lines = [f"results in {out}: results.csv, {', '.join(report.OUTPUTS)}, manifest.json"]
-    best: dict[tuple[str, str], dict[int, float]] = {}
+    grouped: dict[tuple[str, str], list[dict]] = {}
     for row in rows:
-        g = row["g"]
-        per_seed = best.setdefault((row["system"], row["method"]), {})
-        if np.isfinite(g):
-            per_seed[row["seed"]] = max(per_seed.get(row["seed"], -np.inf), g)
-    for (system, method), per_seed in best.items():
+        grouped.setdefault((row["system"], row["method"]), []).append(row)
+    recorded = _recorded_rollouts(out) if config is None else {}
+    for (system, method), cell_rows in grouped.items():
+        per_seed: dict[int, float] = {}
+        for row in cell_rows:
+            if np.isfinite(row["g"]):
+                per_seed[row["seed"]] = max(per_seed.get(row["seed"], -np.inf), row["g"])
         if per_seed:
             values = list(per_seed.values())
             lines.append(
@@ -81,4 +141,10 @@ def summary(rows: Sequence[dict], out: str) -> str:
             )
         else:
             lines.append(f"  {system} {method}: no finite g")
+        rollouts = (
+            _rollouts_per_evaluation(config, system) if config is not None else recorded.get(system)
+        )
+        failed = failure_line(cell_rows, rollouts)
+        if failed:
+            lines.append(f"    {failed}")
     return "\n".join(lines)

@@ -102,14 +102,15 @@ def write_outputs(
     rows: list[dict], out_dir: Path, sources: Sequence[str] = (), against: str = "iteration"
 ) -> None:
     """Write :data:`OUTPUTS` of ``rows`` into ``out_dir`` (the files atomically);
-    Figure 3's x axis is ``against`` (:func:`amppi.analysis.plots.figure3`).
+    Figure 3's x axis is ``against`` (:func:`amppi.analysis.plots.draw_figure3`).
 
     Raises:
         ValueError: a (system, method, seed, iteration, batch_index) appears twice, or a
             cell's seeds hold different iterations (:func:`amppi.analysis.stats.seed_curves`).
     """
     table, text = plots.table2(rows), stats.report(rows, sources=sources)
-    plots.figure3(rows, out_dir / "figure3.png", against=against)
+    figure = plots.draw_figure3(rows, against=against)
+    atomic.write_atomic_figure(out_dir / "figure3.png", figure, dpi=120)
     atomic.write_atomic(out_dir / "table2.md", table)
     atomic.write_atomic(out_dir / "stats.md", text)
 

@@ -150,3 +150,22 @@ def test_settings_name_each_method_s_options():
         "methods.cmaes.options.sigma0: (absent) there, 0.3 now"
     ]
     assert differences(recorded, settings(base, "pendulum", base.methods)) == []
+
+
+@pytest.mark.parametrize(
+    "content, what",
+    [
+        (b"not a checkpoint at all\n" * 8, "it is not an .npz archive"),
+        (b"", "it is empty"),
+        (b"\x93NUMPY\x01\x00v\x00{'descr': '<f8'}", "it is not an .npz archive"),
+    ],
+)
+def test_a_garbage_or_empty_checkpoint_is_named_as_not_a_valid_checkpoint(tmp_path, content, what):
+    path = tmp_path / "pendulum.npz"
+    path.write_bytes(content)
+    for read in (checkpoint.read_manifest, lambda p: checkpoint.load(p, {})):
+        with pytest.raises(checkpoint.CheckpointError) as error:
+            read(path)
+        assert str(error.value) == (
+            f"{path}: not a valid checkpoint ({what}); delete it to restart from iteration 0"
+        )
