@@ -11,6 +11,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import jax  # noqa: E402
 
-jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_CACHE_DIR", ".jax_cache"))
+# One cache for the tests and the sweeps they start as subprocesses (which read $JAX_CACHE_DIR).
+os.environ["JAX_CACHE_DIR"] = os.path.abspath(os.environ.get("JAX_CACHE_DIR", ".jax_cache"))
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -268,7 +268,9 @@ def test_a_run_into_out_stops_resumes_and_returns_the_uninterrupted_history(tmp_
         num_episodes=2,
         progress=False,
     )
-    whole = amppi.tune(**run)  # one chunk, no folder
+    # no folder, the same chunks (one compiled program for all three calls); that chunks
+    # equal one chunk is tests/test_outer_loop.py's test_a_run_in_chunks_equals_...
+    whole = amppi.tune(**run, chunk_iterations=1)
     out = tmp_path / "run"
     seen = []
 
