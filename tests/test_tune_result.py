@@ -1,6 +1,7 @@
 """A TuneResult kept on disk: save and load, its table, its Figure 3, and the
 report and stats command lines reading a saved folder as a sweep's."""
 
+import errno
 import json
 import sys
 import types
@@ -11,6 +12,7 @@ from matplotlib.figure import Figure
 
 from amppi import envs
 from amppi.outer_loop import EvalConfig, RunResult
+from amppi.records import atomic
 from amppi.records import rows as result_rows
 from amppi.study import report, stats_command
 from amppi.tuning.result import TuneResult, best_point, row_iterations
@@ -150,6 +152,23 @@ def test_plot_returns_figure_3_and_writes_it_where_asked(tmp_path):
     assert figure.axes[0].get_title() == "pendulum"
     assert len(figure.axes[0].get_lines()) == len(METHODS)
     assert (tmp_path / "figure3.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_plot_writes_whole_or_not_at_all(tmp_path, monkeypatch):
+    path = tmp_path / "new" / "figure3.png"
+    result = make_result()
+    result.plot(path)  # the folder made
+    before = path.read_bytes()
+    assert before[:4] == b"\x89PNG"
+
+    def full_disk(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "fsync", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        result.plot(path, kind="history")
+    assert path.read_bytes() == before  # the previous figure kept, not a truncated one
+    assert sorted(p.name for p in path.parent.iterdir()) == ["figure3.png"]  # no .tmp-*
 
 
 @pytest.mark.parametrize(

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from amppi import multi_device
+from amppi.outer_loop import checkpoint
 from amppi.outer_loop.checkpoint import CheckpointError
 from amppi.records.atomic import write_atomic_bytes
 
@@ -40,15 +41,36 @@ def chunk_rows(methods: int, batch: int, chunk_iterations: int) -> int:
     return max(1, methods * batch * chunk_iterations)
 
 
+#: What each refusal of an unreadable or foreign pre-collection file says to do.
+_FIX = "delete it to redo the pre-collection"
+
+
 def _read(path: Path, record: dict, seeds: int) -> np.ndarray:
-    """The ``(seeds, done)`` values in ``path``, checked against ``record``."""
+    """The ``(seeds, done)`` values in ``path``, checked against ``record``.
+
+    The file is opened as the main checkpoint is (:mod:`amppi.outer_loop.checkpoint`:
+    its first bytes checked, no pickled data read), and refused in its words.
+
+    Raises:
+        CheckpointError: one line naming ``path`` and saying what to do: it is not a
+            valid checkpoint (unreadable, empty, not an ``.npz``, truncated or corrupt,
+            a member missing or not what this module writes), or it is a pre-collection
+            of another run.
+    """
     try:
-        with np.load(path) as archive:
-            values = np.asarray(archive["g"])
-            stored = json.loads(str(archive["record"]))
-    except Exception as error:  # noqa: BLE001  (any unreadable file gets the same advice)
+        with checkpoint._open(path) as archive:
+            raw_values = checkpoint._member(path, archive, "g")
+            raw_record = checkpoint._member(path, archive, "record")
+    except CheckpointError as error:  # the checkpoint's words, with this file's fix
+        raise CheckpointError(str(error).removesuffix(checkpoint._FIX) + _FIX) from None
+    try:
+        values = np.asarray(raw_values, np.float32)
+        stored = json.loads(str(raw_record))
+        if not isinstance(stored, dict):
+            raise ValueError(f"its record is {type(stored).__name__}, not an object")
+    except (TypeError, ValueError) as error:
         raise CheckpointError(
-            f"{path}: unreadable ({error}); delete it to restart the pre-collection"
+            f"{path}: not a valid checkpoint (not a pre-collection: {error}); {_FIX}"
         ) from None
     expected = json.loads(json.dumps(record, sort_keys=True))
     if stored != expected or values.ndim != 2 or values.shape[0] != seeds:
@@ -57,7 +79,7 @@ def _read(path: Path, record: dict, seeds: int) -> np.ndarray:
         )
         raise CheckpointError(
             f"{path}: a pre-collection of another run (differs in {', '.join(differ) or 'shape'}); "
-            "delete it to restart the pre-collection, or use the settings it was made with"
+            f"{_FIX}, or use the settings it was made with"
         )
     return values
 

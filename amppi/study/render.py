@@ -4,7 +4,7 @@ Reads a sweep's ``results.csv`` and ``manifest.json``, takes the best candidate 
 finite ``g``) a method found on a system, runs one closed-loop episode of MPPI under it
 against the true theta (:func:`amppi.outer_loop.make_trajectory`, the run's K, T, episode length
 and system options) and writes it as a GIF (and an MP4 where ``imageio-ffmpeg`` is
-installed):
+installed), each written whole or not at all:
 
     python -m experiments.render results/paper/pendulum --method bore-mlp
     python -m experiments.render results/panda_reach --system panda_reach --method bore-mlp
@@ -43,6 +43,7 @@ from amppi import envs  # noqa: E402
 from amppi.envs import Task  # noqa: E402
 from amppi.outer_loop import EvalConfig, Trajectory, make_trajectory  # noqa: E402
 from amppi.records import rows as result_rows  # noqa: E402
+from amppi.records.atomic import write_atomic_bytes  # noqa: E402
 from amppi.study import cell_groups  # noqa: E402
 from amppi.study.programs import program  # noqa: E402
 
@@ -209,16 +210,35 @@ def render_trajectory(
 
 
 def write_video(frames_: Frames, path: Path, fps: int) -> list[Path]:
-    """``path`` as a GIF, and beside it an MP4 where imageio-ffmpeg is installed."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path.with_suffix(".gif"), frames_, duration=1000 / fps, loop=0)
-    written = [path.with_suffix(".gif")]
+    """Write ``frames_`` as ``path`` with suffix ``.gif``, and beside it an ``.mp4`` where
+    imageio-ffmpeg is installed, each whole or not at all.
+
+    Each video is encoded in memory (imageio's ``"<bytes>"`` target), then written by
+    :func:`amppi.records.atomic.write_atomic_bytes`, so a full disk or a kill leaves the
+    previous file (or none), never a truncated video.
+
+    Args:
+        frames_: ``(L, H, W, 3)`` uint8 pictures.
+        path: the videos' path; its suffix is replaced.
+        fps: frames per second.
+
+    Returns:
+        The files written, the GIF first.
+
+    Raises:
+        OSError: a video cannot be written (a file already there is kept).
+    """
+    gif = path.with_suffix(".gif")
+    data = iio.imwrite("<bytes>", frames_, extension=".gif", duration=1000 / fps, loop=0)
+    write_atomic_bytes(gif, data)
+    written = [gif]
     try:
         import imageio_ffmpeg  # noqa: F401
     except ImportError:
         return written
-    iio.imwrite(path.with_suffix(".mp4"), frames_, fps=fps)
-    return [*written, path.with_suffix(".mp4")]
+    mp4 = path.with_suffix(".mp4")
+    write_atomic_bytes(mp4, iio.imwrite("<bytes>", frames_, extension=".mp4", fps=fps))
+    return [*written, mp4]
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -268,7 +288,6 @@ def cli() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:
-    """The command line (``python -m experiments.render --help``); the files written."""
     """The command line (``python -m experiments.render --help``); the files written."""
     args = parse_args(argv)
     try:

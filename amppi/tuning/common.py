@@ -4,14 +4,13 @@ of a history."""
 
 from __future__ import annotations
 
-import numbers
 import types
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from amppi.checks import check_int
+from amppi.checks import check_int, is_int
 from amppi.envs.base import Task
 from amppi.outer_loop.builder import (
     DEFAULT_NUM_INITIAL,
@@ -29,13 +28,37 @@ Method = str | tuple[str, OptimiserFactory]
 
 
 def seeds_tuple(seeds: int | Sequence[int]) -> tuple[int, ...]:
-    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
+    """The run's seeds as a tuple of Python ints.
+
+    Args:
+        seeds: a count ``n >= 1`` (the seeds ``0..n-1``), or a sequence (a list, a tuple,
+            a range, a 1-D NumPy array) of distinct ints ``>= 0``. NumPy ints count as
+            ints; bools, floats and strings do not.
+
+    Raises:
+        TypeError: ``seeds`` is neither an int nor a sequence of ints, e.g.
+            ``"seeds must be an int >= 1 or a sequence of distinct ints >= 0, got 2.7"``.
+        ValueError: a count below 1, an empty sequence, a negative or repeated seed (the
+            same wording).
+    """
+    message = f"seeds must be an int >= 1 or a sequence of distinct ints >= 0, got {seeds!r}"
+    if is_int(seeds):
         if seeds < 1:
-            raise ValueError(f"seeds must be >= 1 or a sequence of seeds, got {seeds!r}")
+            raise ValueError(message)
         return tuple(range(int(seeds)))
-    seed_list = tuple(int(s) for s in seeds)
-    if not seed_list or len(set(seed_list)) != len(seed_list):
-        raise ValueError(f"seeds must be distinct and at least one, got {seeds!r}")
+    if isinstance(seeds, np.ndarray):
+        if seeds.ndim != 1:
+            raise TypeError(message)
+        seeds_seq: Sequence[object] = list(seeds)
+    elif isinstance(seeds, Sequence) and not isinstance(seeds, str | bytes):
+        seeds_seq = seeds
+    else:
+        raise TypeError(message)
+    if not all(is_int(s) for s in seeds_seq):
+        raise TypeError(message)
+    seed_list = tuple(int(s) for s in seeds_seq)
+    if not seed_list or min(seed_list) < 0 or len(set(seed_list)) != len(seed_list):
+        raise ValueError(message)
     return seed_list
 
 

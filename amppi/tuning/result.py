@@ -32,6 +32,7 @@ from amppi.outer_loop import (
     make_evaluate,
     row_iterations,
 )
+from amppi.records import atomic
 from amppi.tuning import storage
 from amppi.tuning.tuned import Rescored, TunedController, TunedPoint, best_point
 
@@ -341,7 +342,8 @@ class TuneResult:
           (:func:`~amppi.analysis.plots.draw_parallel`).
 
         Args:
-            path: where to write it as a PNG too (``None``: only returned).
+            path: where to write it too, whole or not at all (a PNG unless its suffix
+                names another format; ``None``: only returned).
             against: the x axis of ``figure3`` and ``history``, ``"iteration"`` or
                 ``"evaluation"``.
             kind: one of :data:`PLOT_KINDS`.
@@ -351,7 +353,8 @@ class TuneResult:
 
         Raises:
             ValueError: an unknown ``kind`` or ``against``; ``parallel`` where every
-                evaluation failed.
+                evaluation failed; a suffix of ``path`` matplotlib has no format for.
+            OSError: ``path`` cannot be written (a file already there is kept).
         """
         check_choice("kind", kind, PLOT_KINDS)
         from amppi.analysis import plots
@@ -371,8 +374,7 @@ class TuneResult:
             draw = plots.draw_slice if kind == "slice" else plots.draw_parallel
             figure = draw(rows, **space)
         if path is not None:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            figure.savefig(path, dpi=120)
+            atomic.write_atomic_figure(Path(path), figure, dpi=120)
         return figure
 
     def save(self, folder: str | Path) -> Path:

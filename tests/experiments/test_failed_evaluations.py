@@ -6,6 +6,7 @@ import errno
 import json
 import re
 
+import numpy as np
 import pytest
 
 from amppi.records import atomic
@@ -13,6 +14,7 @@ from amppi.records import rows as result_rows
 from amppi.study import cell_groups, report, resume, sweep
 from amppi.study.outcome import failure_line, summary
 from amppi.study.sweep import SweepConfig
+from amppi.tuning.common import seeds_tuple
 from tests.experiments.test_plots import make_rows
 
 SMALL = dict(
@@ -202,12 +204,30 @@ def test_a_cell_recorded_before_checksums_is_read_unchecked(tmp_path):
     ]
 
 
-# amppi.tuning.common.seeds_tuple iterates a float: the check belongs there (amppi/tuning,
-# another session's); this test passes once it names seeds, and its xfail goes then.
-@pytest.mark.xfail(strict=True, reason="amppi.tuning.common.seeds_tuple checks no type yet")
 @pytest.mark.parametrize("seeds", [2.7, "2", [0, 1.5], True])
 def test_seeds_that_are_not_a_count_or_ints_are_refused_naming_seeds(seeds):
     import amppi
 
     with pytest.raises((TypeError, ValueError), match=rf"seeds.*{re.escape(repr(seeds))}"):
         amppi.tune("pendulum", "random", iterations=2, seeds=seeds)
+
+
+@pytest.mark.parametrize("seeds", [0, -1, [], [0, 0], [1, -2], [[0, 1]], None, {0: 1}])
+def test_seeds_tuple_refuses_empty_negative_repeated_and_odd_seeds(seeds):
+    with pytest.raises((TypeError, ValueError)) as caught:
+        seeds_tuple(seeds)
+    assert str(caught.value) == (
+        f"seeds must be an int >= 1 or a sequence of distinct ints >= 0, got {seeds!r}"
+    )
+
+
+def test_seeds_tuple_takes_counts_and_int_sequences_numpy_ints_included():
+    assert seeds_tuple(3) == (0, 1, 2)
+    assert seeds_tuple(np.int64(2)) == (0, 1)
+    assert seeds_tuple([4, 2]) == (4, 2)
+    assert seeds_tuple(range(1, 3)) == (1, 2)
+    assert seeds_tuple((np.int32(0), 5)) == (0, 5)
+    assert seeds_tuple(np.arange(3)) == (0, 1, 2)
+    assert all(type(s) is int for s in seeds_tuple(np.arange(2)))
+    with pytest.raises(TypeError, match="got array"):
+        seeds_tuple(np.array([0.0, 1.0]))

@@ -2,6 +2,7 @@
 checkpointed chunk by chunk: a sweep killed during it resumes to the rows of an
 uninterrupted one, and a pre-collection of other settings is refused."""
 
+import io
 import json
 
 import numpy as np
@@ -81,8 +82,65 @@ def test_a_pre_collection_of_other_settings_is_refused(tmp_path):
     with pytest.raises(CheckpointError, match="a pre-collection of another run .*settings"):
         run_sweep(SweepConfig(**TINY, out=str(folder)))
     path.write_bytes(b"garbage")
-    with pytest.raises(CheckpointError, match="unreadable .*delete it to restart"):
+    with pytest.raises(CheckpointError, match="not a valid checkpoint .*redo the pre-coll"):
         run_sweep(SweepConfig(**TINY, out=str(folder)))
+
+
+RECORD = {"settings": {"K": 8}, "methods": ["gp-homo"], "seeds": [0, 1], "code": {}}
+
+
+def _archive(**members):
+    buffer = io.BytesIO()
+    np.savez(buffer, **members)
+    return buffer.getvalue()
+
+
+def _refusal(path):
+    """The one line :func:`pre_collection.collect` refuses ``path`` with (nothing run)."""
+
+    def never(*args):
+        raise AssertionError("nothing is evaluated before the file is read")
+
+    with pytest.raises(CheckpointError) as caught:
+        pre_collection.collect(never, 4, None, None, 2, path, RECORD, 1, never, "pendulum")
+    return str(caught.value)
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        (b"", "(it is empty)"),
+        (b"garbage", "(it is not an .npz archive)"),
+        (b"\x93NUMPY" + bytes(64), "(it is not an .npz archive)"),  # a .npy, not an .npz
+        (_archive(g=np.zeros((2, 1)), record=np.asarray("{}"))[:40], "truncated or corrupt"),
+        (_archive(g=np.zeros((2, 1))), "member 'record'"),
+        (_archive(g=np.asarray(["a"]), record=np.asarray("{}")), "not a pre-collection"),
+        (_archive(g=np.zeros((2, 1)), record=np.asarray("[1]")), "not a pre-collection"),
+    ],
+)
+def test_a_damaged_pre_collection_file_is_one_line_naming_it_and_the_fix(tmp_path, content, why):
+    path = tmp_path / "checkpoints" / "pendulum.pretrain.npz"
+    path.parent.mkdir()
+    path.write_bytes(content)
+    message = _refusal(path)
+    assert message.startswith(f"{path}: ") and "\n" not in message
+    assert "not a valid checkpoint" in message and why in message
+    assert message.endswith("; delete it to redo the pre-collection")
+    assert "pickle" not in message and "restart from iteration 0" not in message
+
+
+def test_a_pre_collection_file_of_this_run_is_read_back(tmp_path):
+    path = tmp_path / "pendulum.pretrain.npz"
+    values = np.arange(8, dtype=np.float32).reshape(2, 4)
+    path.write_bytes(_archive(g=values, record=np.asarray(json.dumps(RECORD, sort_keys=True))))
+    done = pre_collection.collect(None, 4, None, None, 2, path, RECORD, 1, None, "pendulum")
+    assert np.array_equal(done, values)
+    other = {**RECORD, "seeds": [0, 2]}
+    path.write_bytes(_archive(g=values, record=np.asarray(json.dumps(other))))
+    assert _refusal(path) == (
+        f"{path}: a pre-collection of another run (differs in seeds); "
+        "delete it to redo the pre-collection, or use the settings it was made with"
+    )
 
 
 def test_a_chunk_of_the_pre_collection_costs_a_chunk_of_iterations():

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import sys
+import types
 
 import imageio.v3 as iio
 import numpy as np
@@ -10,6 +13,7 @@ import pytest
 
 from amppi import envs
 from amppi.outer_loop import Trajectory
+from amppi.records import atomic
 from amppi.study import render
 
 HEADER = (
@@ -57,6 +61,56 @@ def test_unknown_method_is_a_one_line_error(tmp_path):
     write_run(tmp_path, [("random", 0, 0, -1.0, [0.5] * 4)])
     with pytest.raises(SystemExit, match="no finite result of 'tpe'"):
         render.main([str(tmp_path), "--method", "tpe"])
+
+
+def _frames(count=3, size=8):
+    return np.random.default_rng(0).integers(0, 256, (count, size, size, 3), dtype=np.uint8)
+
+
+def test_a_video_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # the GIF only
+    path = tmp_path / "videos" / "pendulum_random"
+    (gif,) = render.write_video(_frames(), path, fps=10)
+    assert gif == path.with_suffix(".gif")  # the folder made
+    before = gif.read_bytes()
+    assert iio.imread(gif).shape == (3, 8, 8, 3)
+
+    def full_disk(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "fsync", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        render.write_video(_frames(5), path, fps=10)
+    assert gif.read_bytes() == before  # the previous video kept, not a truncated one
+    assert [p.name for p in gif.parent.iterdir()] == [gif.name]  # no .tmp-* left
+
+
+def test_the_mp4_is_encoded_in_memory_and_written_atomically(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", types.ModuleType("imageio_ffmpeg"))
+    encoded, written = [], []
+    real_imwrite, real_write = render.iio.imwrite, render.write_atomic_bytes
+
+    def imwrite(uri, frames, *, extension, **options):
+        encoded.append((uri, extension, options))
+        if extension == ".mp4":  # no ffmpeg here: stands for its bytes
+            return b"mp4 bytes"
+        return real_imwrite(uri, frames, extension=extension, **options)
+
+    def write_atomic_bytes(target, data):
+        written.append(target)
+        real_write(target, data)
+
+    monkeypatch.setattr(render.iio, "imwrite", imwrite)
+    monkeypatch.setattr(render, "write_atomic_bytes", write_atomic_bytes)
+    path = tmp_path / "cheetah_random"
+    gif, mp4 = render.write_video(_frames(), path, fps=20)
+    assert (gif, mp4) == (path.with_suffix(".gif"), path.with_suffix(".mp4"))
+    assert encoded == [
+        ("<bytes>", ".gif", {"duration": 50.0, "loop": 0}),
+        ("<bytes>", ".mp4", {"fps": 20}),
+    ]
+    assert written == [gif, mp4]
+    assert mp4.read_bytes() == b"mp4 bytes" and gif.read_bytes()[:6] == b"GIF89a"
 
 
 def test_mujoco_systems_are_drawn_by_the_offscreen_renderer():
