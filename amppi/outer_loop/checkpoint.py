@@ -44,7 +44,15 @@ from amppi.outer_loop import RunResult
 from amppi.records import atomic
 from amppi.records import rows as result_rows
 
-__all__ = ["FORMAT", "CheckpointError", "load", "read_manifest", "save"]
+__all__ = [
+    "FORMAT",
+    "CheckpointError",
+    "load",
+    "open_archive",
+    "read_manifest",
+    "read_member",
+    "save",
+]
 
 #: The checkpoint file's format version, refused when it differs.
 FORMAT = 1
@@ -102,8 +110,8 @@ _ZIP_MAGIC = b"PK\x03\x04"
 _FIX = "delete it to restart from iteration 0"
 
 
-def _open(path: Path):
-    """The checkpoint at ``path`` as an open ``NpzFile``.
+def open_archive(path: Path, fix: str = _FIX):
+    """The ``.npz`` archive at ``path`` as an open ``NpzFile``; ``fix`` ends each error.
 
     Raises:
         CheckpointError: the file cannot be read, is empty, is not an ``.npz`` archive
@@ -114,25 +122,30 @@ def _open(path: Path):
         with open(path, "rb") as f:
             head = f.read(len(_ZIP_MAGIC))
     except OSError as error:
-        raise CheckpointError(f"{path}: cannot be read ({error.strerror}); {_FIX}") from None
+        raise CheckpointError(f"{path}: cannot be read ({error.strerror}); {fix}") from None
     if head != _ZIP_MAGIC:
         what = "it is empty" if not head else "it is not an .npz archive"
-        raise CheckpointError(f"{path}: not a valid checkpoint ({what}); {_FIX}")
+        raise CheckpointError(f"{path}: not a valid checkpoint ({what}); {fix}")
     try:
         return np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise CheckpointError(
-            f"{path}: truncated or corrupt, not a valid checkpoint ({error}); {_FIX}"
+            f"{path}: truncated or corrupt, not a valid checkpoint ({error}); {fix}"
         ) from None
 
 
-def _member(path: Path, archive, name: str) -> np.ndarray:
+def read_member(path: Path, archive, name: str, fix: str = _FIX) -> np.ndarray:
+    """The member ``name`` of ``archive`` (opened from ``path``); ``fix`` ends the error.
+
+    Raises:
+        CheckpointError: the member is missing or cannot be read.
+    """
     try:
         return archive[name]
     except (KeyError, OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise CheckpointError(
             f"{path}: truncated or corrupt, not a valid checkpoint (member {name!r}: "
-            f"{error}); {_FIX}"
+            f"{error}); {fix}"
         ) from None
 
 
@@ -143,8 +156,8 @@ def read_manifest(path: Path) -> dict:
         CheckpointError: the file is not a valid checkpoint (unreadable, empty, not an
             ``.npz``, truncated, corrupt, no readable manifest) or of another format.
     """
-    with _open(path) as archive:
-        raw = _member(path, archive, "manifest")
+    with open_archive(path) as archive:
+        raw = read_member(path, archive, "manifest")
     try:
         manifest = json.loads(raw.tobytes().decode())
     except (UnicodeDecodeError, ValueError) as error:
@@ -183,9 +196,9 @@ def load(path: Path, template: PyTree) -> tuple[PyTree, RunResult, np.ndarray, d
             f"{path}: holds a carry of {len(recorded)} arrays, this run's has {len(flat)}"
         )
     leaves = []
-    with _open(path) as archive:
+    with open_archive(path) as archive:
         for i, ((where, like), entry) in enumerate(zip(flat, recorded, strict=True)):
-            data = _member(path, archive, f"carry.{i}")
+            data = read_member(path, archive, f"carry.{i}")
             name = jax.tree_util.keystr(where)
             if entry["key_impl"] is not None:
                 leaf = jax.random.wrap_key_data(data, impl=entry["key_impl"])
@@ -198,7 +211,7 @@ def load(path: Path, template: PyTree) -> tuple[PyTree, RunResult, np.ndarray, d
                 )
             leaves.append(leaf)
         history = RunResult(
-            *(_member(path, archive, f"history.{name}") for name in RunResult._fields)
+            *(read_member(path, archive, f"history.{name}") for name in RunResult._fields)
         )
-        elapsed = _member(path, archive, "elapsed")
+        elapsed = read_member(path, archive, "elapsed")
     return jax.tree.unflatten(treedef, leaves), history, elapsed, manifest

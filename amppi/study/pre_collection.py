@@ -57,12 +57,9 @@ def _read(path: Path, record: dict, seeds: int) -> np.ndarray:
             a member missing or not what this module writes), or it is a pre-collection
             of another run.
     """
-    try:
-        with checkpoint._open(path) as archive:
-            raw_values = checkpoint._member(path, archive, "g")
-            raw_record = checkpoint._member(path, archive, "record")
-    except CheckpointError as error:  # the checkpoint's words, with this file's fix
-        raise CheckpointError(str(error).removesuffix(checkpoint._FIX) + _FIX) from None
+    with checkpoint.open_archive(path, _FIX) as archive:
+        raw_values = checkpoint.read_member(path, archive, "g", _FIX)
+        raw_record = checkpoint.read_member(path, archive, "record", _FIX)
     try:
         values = np.asarray(raw_values, np.float32)
         stored = json.loads(str(raw_record))
