@@ -78,7 +78,7 @@ DEFAULTS: dict[str, object] = {
     "executor": "local",
     "address": None,
     "stall_timeout": 900.0,
-    "chunk_iterations": 5,
+    "chunk_iterations": 1,
     "time_budget": None,
     "num_initial": NUM_INITIAL,
     "initial_design": "uniform",
@@ -194,10 +194,10 @@ FLAGS: tuple[tuple[str, dict], ...] = (
         dict(
             type=float,
             metavar="SECONDS",
-            help="restart the sweep (it resumes) when no iteration has finished for this long "
-            "(or 10x the longest idle wait for an iteration so far) while the process sat "
-            "idle: jaxlib's CPU runtime can hang in a long scan; 0 never restarts (default: "
-            "%(default)s)",
+            help="restart the sweep (it resumes) when no chunk of iterations (--chunk-"
+            "iterations) has finished for this long (or 10x the longest idle wait for a chunk "
+            "so far) while the process sat idle: jaxlib's CPU runtime can hang in a long "
+            "scan; 0 never restarts (default: %(default)s)",
         ),
     ),
     (
@@ -235,8 +235,11 @@ FLAGS: tuple[tuple[str, dict], ...] = (
         dict(
             type=int,
             metavar="N",
-            help="iterations per compiled chunk; the run's carry is checkpointed after each, so "
-            "a killed or stopped sweep resumes from its last chunk (default: %(default)s)",
+            help="iterations per compiled chunk, at most: the chunks are of one length, the "
+            "largest that divides the iterations left, so one program runs them all; the "
+            "run's carry is checkpointed and the progress bar, the stall watchdog and the "
+            "rows' elapsed_s are updated after each, so a killed or stopped sweep resumes "
+            "from its last chunk (default: %(default)s)",
         ),
     ),
     (

@@ -4,7 +4,8 @@ A *cell* is one (system, method, seed): one file of rows
 (:func:`amppi.records.rows.cell_path`). A :class:`Group` is the cells that one
 compiled run computes, its methods in lock-step and
 its seeds vmapped; :func:`plan_groups` groups the unfinished cells as an executor wants
-them (:data:`amppi.study.executors.GROUPING`).
+them (:data:`amppi.study.executors.GROUPING`), and :func:`chunk_sizes` splits a group's
+iterations left into its compiled chunks.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from amppi import envs
 from amppi.envs.base import Task
 from amppi.records import rows as result_rows
 
-__all__ = ["GROUPINGS", "Group", "Planned", "cells", "plan_groups", "task"]
+__all__ = ["GROUPINGS", "Group", "Planned", "cells", "chunk_sizes", "plan_groups", "task"]
 
 #: How unfinished cells are batched into runs: a system's, a method's, or one cell each.
 GROUPINGS = ("system", "method", "cell")
@@ -110,3 +111,18 @@ def plan_groups(config: Planned, out_dir: Path, grouping: str = "system") -> lis
                 methods, seeds = tuple(config.methods), every_seed
             groups.append(Group(system, methods, seeds, tuple(part), name))
     return groups
+
+
+def chunk_sizes(remaining: int, chunk: int) -> list[int]:
+    """A group's ``remaining`` iterations as compiled chunks of one length: the largest
+    that divides ``remaining`` and is at most ``chunk`` (``--chunk-iterations``).
+
+    One length is one compiled program for every chunk. A shorter last chunk would be a
+    second program, whose compile costs about as much as the first (the scan's body is
+    the whole evaluation of g, whatever the scan's length), while more chunks cost only
+    their checkpoints: 45 iterations in chunks of 5 are 9 x 5, 47 are 47 x 1.
+    """
+    if remaining <= 0:
+        return []
+    size = max(d for d in range(1, min(chunk, remaining) + 1) if remaining % d == 0)
+    return [size] * (remaining // size)

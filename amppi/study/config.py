@@ -143,7 +143,7 @@ class SweepConfig:
     executor: str = "local"
     address: str | None = None
     stall_timeout: float = 900.0
-    chunk_iterations: int = 5
+    chunk_iterations: int = 1
     time_budget: float | None = None
     num_initial: int = NUM_INITIAL
     initial_design: str = "uniform"

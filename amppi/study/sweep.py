@@ -3,13 +3,16 @@
 For each system, the unfinished (method, seed) cells run as one jitted run
 (:mod:`amppi.study.cell_groups`): the outer loop of Algorithm 3 is a ``lax.scan`` over
 iterations, the methods run in lock-step (their candidates evaluated in one batched call)
-and the seeds are a ``vmap``. The run advances in compiled chunks of
-``--chunk-iterations``; after each, its carry and history are checkpointed atomically to
-``OUT/checkpoints/``, so a killed sweep loses at most the chunk in flight and a rerun
-into the same folder resumes bit-identically (:mod:`amppi.study.resume`; the paper's
-GP-BO pre-collection likewise, :mod:`amppi.study.pre_collection`). Each finished cell is
-written atomically to ``OUT/cells/`` with a record of its settings; ``manifest.json``
-gets each process's entry when it starts and ends (:mod:`amppi.study.manifest`); at the end
+and the seeds are a ``vmap``. The run advances in compiled chunks of one length, at most
+``--chunk-iterations`` (:func:`~amppi.study.cell_groups.chunk_sizes`); after each, its
+carry and history are checkpointed atomically to ``OUT/checkpoints/``, so a killed sweep
+loses at most the chunk in flight and a rerun into the same folder resumes
+bit-identically (:mod:`amppi.study.resume`; the paper's GP-BO pre-collection likewise,
+:mod:`amppi.study.pre_collection`). The chunk's program holds no host callback, so JAX's
+persistent cache keeps it for a rerun (issue 40): progress, the stall watchdog and the
+rows' ``elapsed_s`` are fed from Python after each chunk. Each finished cell is written
+atomically to ``OUT/cells/`` with a record of its settings; ``manifest.json`` gets each
+process's entry when it starts and ends (:mod:`amppi.study.manifest`); at the end
 ``results.csv``, the whole manifest, ``figure3.png``, ``table2.md`` and ``stats.md`` are
 written from every finished cell (:func:`amppi.study.report.write_outputs`).
 
@@ -59,7 +62,7 @@ from amppi.study import (  # noqa: E402
     watchdog,
 )
 from amppi.study.arguments import parse_args  # noqa: E402
-from amppi.study.cell_groups import Group, plan_groups  # noqa: E402
+from amppi.study.cell_groups import Group, chunk_sizes, plan_groups  # noqa: E402
 from amppi.study.config import (  # noqa: E402
     EXIT_FAILED,
     EXIT_TIME_BUDGET,
@@ -138,9 +141,9 @@ def _cell_rows(
     return rows
 
 
-def _chunk_sizes(remaining: int, chunk: int) -> list[int]:
-    """Full chunks, then the remainder: at most two compiled shapes."""
-    return [chunk] * (remaining // chunk) + ([remaining % chunk] if remaining % chunk else [])
+def chunk_program(chunks, mesh, n: int):
+    """The jitted ``carry -> (carry, history)`` of ``n`` iterations, seeds over ``mesh``."""
+    return jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
 
 
 def _host(tree, count: int):
@@ -162,11 +165,10 @@ def run_plan(config: SweepConfig, methods: Sequence[str]) -> RunPlan:
     )
 
 
-def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str], progress: Progress):
-    """The :class:`~amppi.outer_loop.ChunkedRun` of ``methods`` in lock-step on ``system``."""
-    return run_plan(config, methods).chunked_run(
-        config.task(system), config.eval_config(), progress
-    )
+def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str]):
+    """The :class:`~amppi.outer_loop.ChunkedRun` of ``methods`` in lock-step on ``system``,
+    with no ``on_iteration`` host callback: JAX's persistent cache keeps no such program."""
+    return run_plan(config, methods).chunked_run(config.task(system), config.eval_config())
 
 
 def _write_cells(
@@ -229,7 +231,9 @@ def run_group(
     Resumes from the group's checkpoint where there is one
     (see :func:`amppi.study.resume.resume_from`).
     With ``on_stall``, a :class:`~amppi.study.watchdog.StallWatchdog` calls it when no
-    iteration finishes for ``config.stall_timeout`` seconds (or 10x the longest idle wait).
+    chunk finishes for ``config.stall_timeout`` seconds (or 10x the longest idle wait);
+    progress and the rows' ``elapsed_s`` are taken after each chunk too (a chunk's
+    iterations share its finish time).
 
     Returns:
         The group's timing for the manifest.
@@ -253,7 +257,7 @@ def run_group(
     )
     label = run_label(group.system, len(methods), len(seeds), config.batch)
     progress = Progress(config.iterations, label, config.progress)
-    chunks = _chunked_run(config, group.system, methods, progress)
+    chunks = _chunked_run(config, group.system, methods)
     mesh = multi_device.local_mesh()
     seed_keys = jnp.stack([jax.random.key(s) for s in seeds])
     keys = multi_device.shard_batch(seed_keys, mesh)
@@ -317,14 +321,9 @@ def run_group(
         )
 
     budget.stop.check(stopped_at())
-    sizes = _chunk_sizes(config.iterations - done, config.chunk_iterations)
+    sizes = chunk_sizes(config.iterations - done, config.chunk_iterations)
     with progress.compiling():
-        compiled = {
-            n: jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
-            .lower(carry)
-            .compile()
-            for n in sorted(set(sizes))
-        }
+        compiled = {n: chunk_program(chunks, mesh, n).lower(carry).compile() for n in set(sizes)}
     progress.start()
     if on_stall is not None and config.stall_timeout > 0:
         progress.guard = watchdog.StallWatchdog(config.stall_timeout, on_stall).start()
@@ -339,6 +338,7 @@ def run_group(
             chunk = _host(chunk, len(seeds))
             rate = max(rate or 0.0, (time.perf_counter() - chunk_start) / n)
             budget.ran_a_chunk = True
+            progress(np.arange(done, done + n), chunk.g)  # the bar, elapsed_s, the watchdog
             history = RunResult(
                 *(np.concatenate(parts, axis=2) for parts in zip(history, chunk, strict=True))
             )

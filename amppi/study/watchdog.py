@@ -5,9 +5,14 @@ thread pool for chunks that no free thread runs (``docs/provenance.md``).
 :mod:`amppi.workarounds.linalg` keeps amppi's own calls out of it; LAPACK calls made by
 other code (MJX's, a user's) can still hang. A hung XLA call cannot be cancelled, but a
 sweep resumes from its finished work, so the remedy is to start the process again:
-:class:`StallWatchdog` notices that no iteration has finished for too long while the
-computation sat idle, and :func:`restart_sweep` replaces the process with a fresh
-``python -m amppi.study.sweep`` on the same arguments.
+:class:`StallWatchdog` notices that no chunk of iterations has finished for too long
+while the computation sat idle, and :func:`restart_sweep` replaces the process with a
+fresh ``python -m amppi.study.sweep`` on the same arguments.
+
+What beats it: the sweep, after each compiled chunk (``--chunk-iterations``, one
+iteration by default) returns. Before issue 40 a host callback inside the scan beat it
+after every iteration; the chunk program now holds none, so that JAX's persistent cache
+can keep it, and the time between beats is a chunk's (and its checkpoint's).
 
 What "idle" measures: the CPU time of the threads that run the computation, read per
 thread from ``/proc/self/task`` (:class:`ComputeCPUTime`): the thread that calls the
@@ -71,10 +76,11 @@ class ComputeCPUTime:
 
 
 class StallWatchdog:
-    """Calls ``on_stall(seconds)`` once if no :meth:`beat` comes for too long, idly.
+    """Calls ``on_stall(seconds)`` once if no :meth:`beat` (a finished chunk) comes for
+    too long, idly.
 
     Too long is ``max(timeout_s, 10 x the longest wait between beats so far)``, so a
-    system whose iterations take minutes is not mistaken for a hung one. A wait is a
+    system whose chunks take minutes is not mistaken for a hung one. A wait is a
     gap's wall time less the CPU time computed in it: a GPU iteration is all wait, a
     CPU iteration or a compilation almost none. (Whole gaps counted, the compilation
     before the first beat lifted the limit to 10x the compile time: a restarted CPU
@@ -116,12 +122,11 @@ class StallWatchdog:
         self._thread = threading.Thread(target=self._watch, name="stall-watchdog", daemon=True)
 
     def limit(self) -> float:
-        """Seconds without a finished iteration after which the run counts as stalled."""
-        """Seconds without a finished iteration after which the run counts as stalled."""
+        """Seconds without a finished chunk after which the run counts as stalled."""
         return max(self.timeout_s, 10.0 * self.longest_wait)
 
     def beat(self) -> None:
-        """An iteration finished: the stall clock starts again."""
+        """A chunk of iterations finished: the stall clock starts again."""
         now, cpu = self.clock(), self.cpu_clock()
         wait = (now - self.last) - (cpu - self.last_cpu)
         self.longest_wait = max(self.longest_wait, wait)
@@ -163,9 +168,9 @@ def restart_sweep(argv: Sequence[str], idle_s: float) -> None:
     """Replace this process by ``python -m amppi.study.sweep *argv`` (at most 3 times)."""
     restarts = int(os.environ.get(RESTARTS_ENV, "0"))
     print(
-        f"\nno iteration finished in {idle_s:.0f} s: the compiled run is stuck "
-        f"(see amppi/study/watchdog.py; if its iterations are only slow, pass a larger "
-        f"--stall-timeout, or 0); ",
+        f"\nno chunk of iterations finished in {idle_s:.0f} s: the compiled run is stuck "
+        f"(see amppi/study/watchdog.py; if its chunks are only slow, pass a larger "
+        f"--stall-timeout, a smaller --chunk-iterations, or --stall-timeout 0); ",
         end="",
         file=sys.stderr,
     )

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from amppi.study import watchdog
 from amppi.study.watchdog import ComputeCPUTime, StallWatchdog
 
 
@@ -160,3 +161,23 @@ def test_a_hung_run_is_stalled_while_another_thread_burns_cpu():
     assert float(process_s) >= 0.5 > 0.1 * 2.0
     assert float(compute_s) < 0.1
     assert stalled == "2.0"
+
+
+def test_the_restart_line_names_chunks_and_gives_up_after_the_last_restart(monkeypatch, capsys):
+    """The watchdog is fed once a chunk (issue 40): its line says so and how to avoid a
+    false alarm; at the limit it gives up with status 75 instead of restarting."""
+
+    class Exited(Exception):
+        pass
+
+    def exit_(status):
+        raise Exited(status)
+
+    monkeypatch.setenv(watchdog.RESTARTS_ENV, str(watchdog.MAX_RESTARTS))
+    monkeypatch.setattr(watchdog.os, "_exit", exit_)
+    with pytest.raises(Exited, match="75"):
+        watchdog.restart_sweep(["--seeds", "1"], 12.3)
+    err = capsys.readouterr().err
+    assert "no chunk of iterations finished in 12 s: the compiled run is stuck" in err
+    assert "a smaller --chunk-iterations" in err
+    assert f"giving up after {watchdog.MAX_RESTARTS} restarts; rerun to resume" in err
