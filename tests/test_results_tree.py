@@ -3,13 +3,21 @@
 A run folder is one holding ``results.csv`` or ``cells/``. Each must have a
 ``manifest.json`` whose ``code`` and ``device`` records are filled, or a ``README.md`` with a
 ``- Code:`` line naming a commit or sha256 and a ``- Device:`` line. A folder with ``cells/``
-and ``checkpoints/`` but no ``results.csv`` is a sweep still running (its manifest is written
-at the end) and is left out until it finishes.
+and ``checkpoints/`` but no ``results.csv`` is a sweep still running (its manifest is
+rewritten when it ends) and is left out until it finishes.
 
 Every ``stats.md`` that tests the paper's claims comes from the current ``experiments.stats``:
 its claims section says the difference's interval is a paired bootstrap, and every claim row
 where the other method leads prints the reversed test (its test column names the method
 ahead).
+
+Every finished run folder (one holding ``results.csv``) has a ``manifest.json`` with the
+fields of :mod:`amppi.study.manifest` (issue 38): the code (sources sha256), the resolved
+settings of each system (K, T, episode length, n_e, iterations, initial design), each
+method's options and fit protocol (GP-BO online or pre-fitted), the processes with their
+device and code, and ``config.out`` ``"."``; the older runs' manifests were filled from
+their cells by ``benchmarks/backfill_manifests.py``, which writes ``"unknown"`` where the
+cells and README do not say, and only :data:`MAY_BE_UNKNOWN` may be.
 
 Paths in REPORT.md are the backquoted names that start with ``paper/``, ``panda_wide/`` or
 ``results/`` (relative to ``results/``); globs (``*``) and ``commit:path`` references (kept
@@ -18,6 +26,7 @@ by git, not the tree) are not checked. Standard library only: no JAX, well under
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import re
 from pathlib import Path
@@ -84,6 +93,95 @@ def provenance_problem(folder: Path) -> str | None:
     return "neither a manifest.json with code and device nor a README.md"
 
 
+#: The manifest fields that may read "unknown" (fnmatch patterns over dotted paths,
+#: list items as ``[i]``): what the older runs' cells and READMEs do not record.
+MAY_BE_UNKNOWN = (
+    "code.commit",
+    "code.pinned",
+    "code.git.head_*",
+    "settings.*.initial_design.iterations",
+    "settings.*.evaluations_per_cell",
+    "methods.*.resolved",
+    "methods.*.fit_protocol",
+    "methods.*.fit_protocol.refit",
+    "processes[[]*[]].started",
+    "processes[[]*[]].ended",
+    "processes[[]*[]].outcome",
+    "processes[[]*[]].executor",
+    "processes[[]*[]].versions",
+    "processes[[]*[]].timings",
+    "processes[[]*[]].code.git.head_*",
+    "processes[[]*[]].groups[[]*[]].*",
+)
+#: The keys of :func:`amppi.records.manifest.run_manifest` that the report, the statistics
+#: and final_choice read, and the sweep's own (:func:`amppi.study.manifest.sweep_manifest`).
+MANIFEST_KEYS = ("config", "versions", "device", "git_revision", "code", "timings")
+SWEEP_KEYS = ("settings", "methods", "processes")
+_SIZES = ("num_samples", "horizon", "episode_length", "num_episodes", "iterations")
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+_GP_BO = ("gp-homo", "gp-hetero")  # the paper's GP-BO: its protocol must be known
+
+
+def unknown_paths(value, path: str = "") -> list[str]:
+    """The dotted paths in a JSON value whose value is the string ``"unknown"``."""
+    if value == "unknown":
+        return [path]
+    if isinstance(value, dict):
+        items = ((f"{path}.{k}" if path else k, v) for k, v in value.items())
+    elif isinstance(value, list):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return []
+    return [found for p, v in items for found in unknown_paths(v, p)]
+
+
+def _may_be_unknown(path: str) -> bool:
+    return any(fnmatch.fnmatchcase(path, pattern) for pattern in MAY_BE_UNKNOWN)
+
+
+def _device_named(device) -> bool:
+    return isinstance(device, dict) and bool(device.get("devices") or device.get("backend"))
+
+
+def manifest_problem(record: dict) -> str | None:
+    """Why a finished run's manifest does not say what made it, or None when it does."""
+    missing = [k for k in (*MANIFEST_KEYS, *SWEEP_KEYS) if k not in record]
+    if missing:
+        return f"no {', '.join(missing)}"
+    config = record["config"]
+    if config.get("out") != ".":
+        return f"config.out is {config.get('out')!r}, not '.' (paths relative to the run)"
+    if not _SHA256.fullmatch(str((record["code"] or {}).get("amppi_sha256"))):
+        return "code.amppi_sha256 is not a sha256"
+    for system in config.get("systems", ()):
+        settings = record["settings"].get(system)
+        if not isinstance(settings, dict):
+            return f"settings.{system} missing"
+        sizes = [k for k in _SIZES if not isinstance(settings.get(k), int)]
+        design = settings.get("initial_design") or {}
+        if sizes or not (isinstance(design.get("kind"), str) and "num_initial" in design):
+            return f"settings.{system}: {sizes or 'initial_design'} not resolved"
+    for method in config.get("methods", ()):
+        options = record["methods"].get(method)
+        if not isinstance(options, dict) or not isinstance(options.get("given"), dict):
+            return f"methods.{method}: no given options"
+        if not ({"resolved", "fit_protocol"} <= set(options)):
+            return f"methods.{method}: no resolved options or fit_protocol"
+        fit = options["fit_protocol"]
+        kind = fit.get("kind") if isinstance(fit, dict) else None
+        if method in _GP_BO and kind not in ("online", "pre-fitted"):
+            return f"methods.{method}: GP-BO neither online nor pre-fitted: {fit!r}"
+    processes = record["processes"]
+    if not processes:
+        return "no processes"
+    for i, entry in enumerate(processes):
+        sha = (entry.get("code") or {}).get("amppi_sha256")
+        if not _device_named(entry.get("device")) or not _SHA256.fullmatch(str(sha)):
+            return f"processes[{i}]: no device or code"
+    stray = [p for p in unknown_paths(record) if not _may_be_unknown(p)]
+    return f"unknown where it must be known: {', '.join(stray)}" if stray else None
+
+
 _PAIRED_NOTE = "resamples the seeds both methods hold pair by pair"
 
 
@@ -134,6 +232,79 @@ def test_every_run_folder_names_its_code_and_device():
     assert folders, "no run folder found under results/"
     problems = {str(f.relative_to(RESULTS)): provenance_problem(f) for f in folders}
     assert {k: v for k, v in problems.items() if v} == {}
+
+
+def test_every_finished_run_has_a_manifest_of_code_settings_options_and_devices():
+    folders = [f for f in run_folders() if (f / "results.csv").exists()]
+    assert folders, "no finished run folder under results/"
+    problems = {}
+    for folder in folders:
+        path = folder / "manifest.json"
+        record = json.loads(path.read_text()) if path.exists() else None
+        problems[str(folder.relative_to(RESULTS))] = (
+            "no manifest.json" if record is None else manifest_problem(record)
+        )
+    assert {k: v for k, v in problems.items() if v} == {}
+
+
+def _manifest(**changes) -> dict:
+    """A finished run's manifest as the sweep writes it, with ``changes`` (dotted keys)."""
+    sha = "ab" * 32
+    record = {
+        "config": {"systems": ["pendulum"], "methods": ["gp-homo", "tpe"], "out": "."},
+        "versions": {},
+        "device": {"backend": "cpu"},
+        "git_revision": None,
+        "code": {"amppi_sha256": sha, "git": None},
+        "timings": {},
+        "settings": {
+            "pendulum": {
+                **dict.fromkeys(_SIZES, 10),
+                "initial_design": {"kind": "uniform", "num_initial": 5, "iterations": 5},
+            }
+        },
+        "methods": {
+            "gp-homo": {"given": {}, "resolved": {}, "fit_protocol": {"kind": "online"}},
+            "tpe": {"given": {}, "resolved": {}, "fit_protocol": None},
+        },
+        "processes": [{"device": {"devices": ["cpu"]}, "code": {"amppi_sha256": sha}}],
+    }
+    for dotted, value in changes.items():
+        *parents, last = dotted.split("__")
+        target = record
+        for key in parents:
+            target = target[int(key)] if isinstance(target, list) else target[key]
+        target[last] = value
+    return record
+
+
+@pytest.mark.parametrize(
+    ("changes", "problem"),
+    [
+        ({}, None),
+        ({"methods__tpe__resolved": "unknown", "processes__0__started": "unknown"}, None),
+        ({"config__out": "/tmp/run"}, "config.out"),
+        ({"code__amppi_sha256": "unknown"}, "sha256"),
+        ({"settings__pendulum__horizon": None}, "not resolved"),
+        ({"settings__pendulum__num_samples": "unknown"}, "not resolved"),
+        ({"methods__gp-homo__fit_protocol": "unknown"}, "GP-BO"),
+        ({"methods__tpe__given": "unknown"}, "given"),
+        ({"processes": []}, "no processes"),
+        ({"processes__0__device": {}}, "processes[0]"),
+        ({"device": "unknown"}, "unknown where it must be known: device"),
+        ({"timings": None, "settings__pendulum__batch": "unknown"}, "settings.pendulum.batch"),
+    ],
+)
+def test_a_manifest_without_code_settings_options_or_devices_is_caught(changes, problem):
+    found = manifest_problem(_manifest(**changes))
+    assert (found is None) if problem is None else (problem in found), found
+
+
+def test_a_manifest_of_the_old_form_is_caught():
+    old = _manifest()
+    for key in SWEEP_KEYS:
+        del old[key]
+    assert manifest_problem(old) == "no settings, methods, processes"
 
 
 def test_a_fake_name_is_caught(tmp_path):
