@@ -312,7 +312,7 @@ def figure(path: Path, title: str, points, lambdas, returns, table1: tuple) -> N
         a.grid(alpha=0.3, which="both")
     ax.set_xlim(lam[0] / 1.5, lam[-1] * 1.5)
     ax.legend(fontsize=8, loc="lower left", title="(σ_ε, ψ) of", title_fontsize=8)
-    ax.set_title(title, fontsize=8, pad=50)
+    ax.set_title(title, fontsize=8, pad=44)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -391,9 +391,9 @@ def main(argv: list[str] | None = None) -> None:
     (args.out / f"{stem}.md").write_text("\n".join(header + lines) + "\n")
     print("\n".join(lines))
     title = (
-        f"pendulum, g vs λ at fixed (σ_ε, ψ): {args.points} points of {args.source.parent.name}; "
-        f"K={config.num_samples} T={config.horizon} {config.episode_length} steps "
-        f"n_e={config.num_episodes} (same keys); band ±2 SE"
+        f"pendulum: g vs λ at fixed (σ_ε, ψ), {args.points} points of {args.source.parent.name}\n"
+        f"K={config.num_samples}, T={config.horizon}, {config.episode_length} steps, "
+        f"n_e={config.num_episodes} (the same keys at every λ); bands ±2 SE over episodes"
     )
     figure(args.out / f"{stem}.png", title, points, lambdas, returns, table1)
 
