@@ -4,6 +4,12 @@ import os
 
 from amppi.workarounds import xla_flags
 
+# The tests' programs are small and run in milliseconds: LLVM's level 1 instead of XLA's
+# default compiles them about a third faster (benchmarks/RESULTS.md, "The CI suite's time").
+# Set --xla_backend_optimization_level in XLA_FLAGS to test at another level.
+OPTIMIZATION_LEVEL = "--xla_backend_optimization_level"
+if OPTIMIZATION_LEVEL not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPTIMIZATION_LEVEL}=1".strip()
 xla_flags.configure()  # before JAX starts: MJX on the CPU needs fusion emitters off
 # MuJoCo picks its OpenGL backend when first imported: offscreen rendering
 # (amppi/study/render.py) needs it chosen before any test imports mujoco.
