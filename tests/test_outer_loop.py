@@ -188,25 +188,25 @@ def test_a_batch_of_q_evaluates_q_distinct_candidates_per_method_in_one_call():
         make_chunked_run(task, optimisers, [0, 1], 4, config, batch=0)
 
 
-def test_the_run_pretrains_the_paper_gp_once_before_its_design_and_leaves_others_alone():
-    task = make("pendulum")
+#: A GP-BO fitted once on 6 pre-collected points beside random search, at the smallest sizes:
+#: the two pre-collection tests build the same programs, which the compile cache shares.
+FAST_PRETRAINED = dict(pretrain_points=6, fit_restarts=1, fit_steps=5, acq_samples=16)
+FAST_PRETRAINED |= dict(acq_restarts=1, acq_steps=2, num_initial=2)
+
+
+def _pretrained_run(task):
     config = EvalConfig(num_samples=4, horizon=3, num_episodes=1, episode_length=5)
-    fast = dict(
-        pretrain_points=12,
-        fit_restarts=1,
-        fit_steps=5,
-        acq_samples=32,
-        acq_restarts=1,
-        acq_steps=2,
-        num_initial=2,
-    )
     optimisers = [
-        registry.make("gp-homo", task.space.ndim, 4, **fast),
+        registry.make("gp-homo", task.space.ndim, 4, **FAST_PRETRAINED),
         registry.make("random", task.space.ndim, 4, num_initial=2),
     ]
-    run = make_chunked_run(task, optimisers, (3, 0), iterations=4, config=config, num_initial=2)
-    carry, design = run.init(jax.random.key(0))
-    assert bool(carry.states[0].pretrained)  # fitted on the 12 points, held fixed
+    return make_chunked_run(task, optimisers, (3, 0), iterations=4, config=config, num_initial=2)
+
+
+def test_the_run_pretrains_the_paper_gp_once_before_its_design_and_leaves_others_alone():
+    run = _pretrained_run(make("pendulum"))
+    carry, design = run.init(jax.random.key(1))
+    assert bool(carry.states[0].pretrained)  # fitted on the 6 points, held fixed
     assert design.g.shape == (2, 2)  # the pre-collected points are not history rows
     carry, history = run.advance(carry, 2)
     assert bool(carry.states[0].pretrained) and np.all(np.isfinite(history.g))
@@ -215,12 +215,7 @@ def test_the_run_pretrains_the_paper_gp_once_before_its_design_and_leaves_others
 def test_a_pre_collection_in_chunks_gives_the_run_of_one_batched_call():
     """collect's rows depend only on (key, row): chunked, checkpointable pre-collection
     fits and runs as init's own one-call pre-collection does."""
-    task = make("pendulum")
-    config = EvalConfig(num_samples=4, horizon=3, num_episodes=1, episode_length=5)
-    fast = dict(pretrain_points=6, fit_restarts=1, fit_steps=5, acq_samples=16)
-    fast |= dict(acq_restarts=1, acq_steps=2, num_initial=2)
-    optimisers = [registry.make("gp-homo", task.space.ndim, 4, **fast)]
-    run = make_chunked_run(task, optimisers, (3,), iterations=4, config=config, num_initial=2)
+    run = _pretrained_run(make("pendulum"))
     assert run.pretrain_size == 6
     key = jax.random.key(1)
     collect = jax.jit(run.collect, static_argnums=2)
