@@ -26,7 +26,9 @@ def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("sharding") / "runs.npz"
     env = {
         **os.environ,
-        "XLA_FLAGS": f"--xla_force_host_platform_device_count=4 {xla_flags.cpu_flags()}",
+        # the tests' flags (conftest: the CPU flags, the optimisation level) and 4 devices
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=4 "
+        + (os.environ.get("XLA_FLAGS") or xla_flags.cpu_flags()),
         "PYTHONPATH": str(ROOT),
     }
     subprocess.run(
