@@ -45,6 +45,8 @@ class Progress:
         finished: ``(total,)`` run seconds at which each iteration finished (NaN: not
             yet), summed over every process that worked on the run (compilation excluded).
         best_g: the largest finite g seen so far (``-inf``: none).
+        evaluations, failed: the g values seen so far, and how many of them were not finite
+            (shown on the bar and in the final line when any failed).
         compile_s: seconds spent in :meth:`compiling` blocks.
         guard: an object with ``beat()`` called on every finished iteration (a watchdog).
     """
@@ -65,6 +67,8 @@ class Progress:
         self.stream = sys.stderr if stream is None else stream
         self.finished = np.full(total, np.nan)
         self.best_g = -math.inf
+        self.evaluations = 0
+        self.failed = 0
         self.compile_s = 0.0
         self.guard: Any = None
         self.bar: Any = None
@@ -120,6 +124,7 @@ class Progress:
                 unit="it",
                 leave=False,
                 file=self.stream,
+                mininterval=0,  # every finished iteration redrawn, however soon after the last
             )
             self._postfix()
 
@@ -128,9 +133,18 @@ class Progress:
         """The iterations finished."""
         return int(np.sum(np.isfinite(self.finished)))
 
+    def _failed_share(self) -> str:
+        """``"N of M g failed (P %)"`` when any g was not finite, else ``""``."""
+        if not self.failed:
+            return ""
+        share = 100 * self.failed / self.evaluations
+        return f"{self.failed} of {self.evaluations} g failed ({share:.3g} %)"
+
     def _postfix(self) -> None:
-        if self.bar is not None and math.isfinite(self.best_g):
-            self.bar.set_postfix_str(f"best g {self.best_g:.4g}", refresh=False)
+        parts = [f"best g {self.best_g:.4g}"] if math.isfinite(self.best_g) else []
+        parts += [self._failed_share()] if self.failed else []
+        if self.bar is not None and parts:
+            self.bar.set_postfix_str(", ".join(parts), refresh=False)
 
     def __call__(self, t: Any, g: Any = None) -> None:
         """Iterations ``t`` (any shape: batched over seeds) finished with values ``g``."""
@@ -139,6 +153,8 @@ class Progress:
         if g is not None:
             values = np.asarray(g, dtype=float)
             finite = values[np.isfinite(values)]
+            self.evaluations += values.size
+            self.failed += values.size - finite.size
             if finite.size:
                 self.best_g = max(self.best_g, float(finite.max()))
         now = self.now()
@@ -160,9 +176,10 @@ class Progress:
             self.bar.close()
             self.bar = None
         best = f", best g {self.best_g:.6g}" if math.isfinite(self.best_g) else ""
+        failed = f", {self._failed_share()}" if self.failed else ""
         line = (
             f"{self.label}: {self.done}/{self.total} iterations, run {self.now():.1f} s, "
-            f"compile {self.compile_s:.1f} s{best}"
+            f"compile {self.compile_s:.1f} s{best}{failed}"
         )
         self._write(line)
         return line
