@@ -16,17 +16,7 @@ from amppi.study import manifest as sweep_manifest
 from amppi.study.cell_groups import Group
 from amppi.study.stopping import Interrupted, StopRequest, TimeBudgetReached
 from amppi.study.sweep import SweepConfig, run_sweep
-
-TINY = dict(
-    systems=("pendulum",),
-    methods=("random",),
-    seeds=2,
-    iterations=3,
-    num_initial=1,
-    num_episodes=2,
-    episode_length=15,
-    progress=False,
-)
+from tests.experiments.test_sweep import TINY  # one tiny sweep: its programs compile once
 
 
 def _git(folder: Path, *args: str) -> None:
