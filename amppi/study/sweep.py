@@ -9,7 +9,7 @@ carry and history are checkpointed atomically to ``OUT/checkpoints/``, so a kill
 loses at most the chunk in flight and a rerun into the same folder resumes
 bit-identically (:mod:`amppi.study.resume`; the paper's GP-BO pre-collection likewise,
 :mod:`amppi.study.pre_collection`). The chunk's program holds no host callback, so JAX's
-persistent cache keeps it for a rerun (issue 40): progress, the stall watchdog and the
+persistent cache keeps it for a rerun: progress, the stall watchdog and the
 rows' ``elapsed_s`` are fed from Python after each chunk. Each finished cell is written
 atomically to ``OUT/cells/`` with a record of its settings; ``manifest.json`` gets each
 process's entry when it starts and ends (:mod:`amppi.study.manifest`); at the end

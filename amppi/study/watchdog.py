@@ -10,9 +10,9 @@ while the computation sat idle, and :func:`restart_sweep` replaces the process w
 fresh ``python -m amppi.study.sweep`` on the same arguments.
 
 What beats it: the sweep, after each compiled chunk (``--chunk-iterations``, one
-iteration by default) returns. Before issue 40 a host callback inside the scan beat it
-after every iteration; the chunk program now holds none, so that JAX's persistent cache
-can keep it, and the time between beats is a chunk's (and its checkpoint's).
+iteration by default) returns: the chunk program holds no host callback, so that JAX's
+persistent cache can keep it, and the time between beats is a chunk's (and its
+checkpoint's).
 
 What "idle" measures: the CPU time of the threads that run the computation, read per
 thread from ``/proc/self/task`` (:class:`ComputeCPUTime`): the thread that calls the
