@@ -185,8 +185,8 @@ FLAGS: tuple[tuple[str, dict], ...] = (
         "--executor",
         dict(
             choices=EXECUTORS,
-            help="local: run here, sharded over this host's devices; ray: one task per cell on "
-            "a Ray cluster (default: %(default)s)",
+            help="local: run here, sharded over this host's devices; ray: one task per system on "
+            "a Ray cluster, the local run's rows (default: %(default)s)",
         ),
     ),
     (

@@ -37,8 +37,10 @@ __all__ = ["GROUPING", "NAMES", "run", "run_local", "run_ray"]
 
 Work = Callable[[Group], dict]
 
-#: executor -> how plan_groups batches the unfinished cells for it.
-GROUPING = {"local": "system", "ray": "cell"}
+#: executor -> how plan_groups batches the unfinished cells for it. Ray runs the local
+#: executor's groups (one task per system): a cell's numbers depend on the vmapped width it
+#: is computed at, so a task of one cell would round otherwise than the local run.
+GROUPING = {"local": "system", "ray": "system"}
 #: The executors' names.
 NAMES = tuple(GROUPING)
 
