@@ -480,7 +480,7 @@ def main(argv: list[str] | None = None) -> None:
             file=sys.stderr,
         )
         sys.exit(EXIT_TIME_BUDGET)
-    print(summary(rows, config.out))
+    print(summary(rows, config.out, config=config))
     _, failed = nonfinite(config, rows)
     if failed:
         print(
