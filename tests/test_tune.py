@@ -210,7 +210,7 @@ def test_progress_shows_compiling_then_one_final_line_with_counts_and_best_g():
     assert progress.compile_s == 5.0 and progress.done == 3
     np.testing.assert_array_equal(progress.finished, [1.0, 2.0, 3.0])
     assert line == (
-        "run: 3/3 iterations, run 3.0 s, compile 5.0 s, best g -1, 1 of 6 g failed (16.7 %)"
+        "run: 3/3 iterations, run 3.0 s, compile 5.0 s, best g -1, failed g: 1/6 (16.7 %)"
     )
     assert (progress.evaluations, progress.failed) == (6, 1)
     assert stream.getvalue().startswith("run: compiling\n")

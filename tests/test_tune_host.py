@@ -69,15 +69,26 @@ def test_failed_evaluations_are_counted_in_a_warning():
         _tune(lambda phi, psi: np.nan)
 
 
-def test_tune_says_how_many_evaluations_failed():
-    """The true system diverges: every g is NaN, and tune says so (as tune_host does)."""
+def test_tune_says_how_many_evaluations_failed(capsys):
+    """The true system diverges: every g is NaN, and tune says so (as tune_host does),
+    in a warning and on its progress line (g per iteration, rollouts with the chunk)."""
+    from amppi.tuning.progress import percent
     from tests.reliability.test_nonfinite import diverging_pendulum
 
     task = diverging_pendulum(threshold=0.5)
     sizes = dict(num_samples=4, horizon=3, num_episodes=1, episode_length=5)
     with pytest.warns(UserWarning, match=r"tune: 3 of 3 evaluations failed .*every evaluation"):
-        result = amppi.tune(task, "random", iterations=3, num_initial=0, progress=False, **sizes)
+        result = amppi.tune(task, "random", iterations=3, num_initial=0, progress=True, **sizes)
     assert np.isnan(result.history.g).all()
+    bad = int(result.history.nonfinite_rollouts.sum())
+    assert bad > 0
+    assert (
+        capsys.readouterr()
+        .err.splitlines()[-1]
+        .endswith(
+            f", failed g: random 3/3 (100 %); non-finite rollouts: random {percent(bad, 3 * 20)}"
+        )
+    )  # 3 evaluations of K x n_e x n_s = 4 x 1 x 5 rollouts
 
 
 def _objective(phi, psi):
@@ -192,3 +203,34 @@ def test_the_initial_design_shows_progress_before_its_first_evaluation(capsys):
     )
     assert "0/3" in seen[0] and "1/3" in seen[1]  # the bar, open before the first call
     assert "3/3 iterations" in capsys.readouterr().err
+
+
+class _EveryThird(_Flaky):
+    """``_Flaky`` whose every third call of the runs sharing ``calls`` returns NaN."""
+
+    def __call__(self, phi, psi):
+        value = super().__call__(phi, psi)
+        return np.nan if len(self.calls) % 3 == 0 else value
+
+
+def test_the_progress_line_counts_each_evaluation_once_per_method(tmp_path, capsys):
+    """2 seeds x 2 design points shared by both methods (calls 1-4), then 2 iterations
+    of 2 seeds x 2 methods (calls 5-12); calls 3, 6, 9 and 12 fail: the design's call 3
+    counts for both methods, 9 for random, 6 and 12 for cmaes. An interrupted and
+    resumed run (in the design, then in iteration 3) counts each call once as well."""
+    run = dict(methods=["random", "cmaes"], iterations=4, seeds=2, num_initial=2, progress=True)
+    expected = "failed g: random 2/8 (25 %), cmaes 3/8 (37.5 %)"
+    with pytest.warns(UserWarning, match="5 of 16 evaluations failed"):
+        whole = amppi.tune_host(_EveryThird([]), "pendulum", **run)
+    assert [int(np.isnan(g).sum()) for g in whole.history.g] == [2, 3]
+    assert capsys.readouterr().err.splitlines()[-1].endswith(f", {expected}")
+
+    calls, out = [], tmp_path / "run"
+    for fail_at in (3, 2 + 4 + 2):
+        with pytest.raises(_Interrupted):
+            amppi.tune_host(_EveryThird(calls, fail_at), "pendulum", **run, out=out)
+    capsys.readouterr()
+    with pytest.warns(UserWarning, match="5 of 16 evaluations failed"):
+        amppi.tune_host(_EveryThird(calls), "pendulum", **run, out=out)
+    assert len(calls) == 12
+    assert capsys.readouterr().err.splitlines()[-1].endswith(f", {expected}")

@@ -10,14 +10,21 @@ import numpy as np
 
 from amppi.study import report
 from amppi.study.config import SweepConfig
+from amppi.tuning.progress import Failures, failures, percent
 
-__all__ = ["failure_line", "nonfinite", "summary"]
+__all__ = ["failure_line", "nonfinite", "rollouts_per_evaluation", "summary"]
 
 
-def _rollouts_per_evaluation(config: SweepConfig, system: str) -> int:
+def rollouts_per_evaluation(config: SweepConfig, system: str) -> int:
     """K x n_e x n_s: the MPPI rollouts behind one evaluation of g on ``system``."""
     sizes = config.eval_config().resolve(config.task(system))
     return sizes.num_samples * sizes.num_episodes * sizes.episode_length
+
+
+def _failures(rows: Sequence[dict]) -> Failures:
+    """The failed evaluations of ``rows`` (:func:`amppi.tuning.progress.failures`, the
+    progress line's count): their ``g`` and ``nonfinite_rollouts`` (0 where absent)."""
+    return failures([r["g"] for r in rows], [int(r.get("nonfinite_rollouts", 0)) for r in rows])
 
 
 def nonfinite(config: SweepConfig, rows: Sequence[dict]) -> tuple[list[str], list[str]]:
@@ -41,21 +48,20 @@ def nonfinite(config: SweepConfig, rows: Sequence[dict]) -> tuple[list[str], lis
             row
         )
     for system, cells in by_system.items():
-        per_rollouts = _rollouts_per_evaluation(config, system)
-        bad_g, bad_rollouts, evaluations, named = 0, 0, 0, []
+        total, named = Failures(), []
         for (method, seed), cell in cells.items():
-            bad = sum(not np.isfinite(r["g"]) for r in cell)
-            bad_g, evaluations = bad_g + bad, evaluations + len(cell)
-            bad_rollouts += sum(int(r["nonfinite_rollouts"]) for r in cell)
-            if bad:
-                named.append(f"{method} seed {seed}: {bad} of {len(cell)}")
-            if bad == len(cell):
+            found = _failures(cell)
+            total += found
+            if found.failed:
+                named.append(f"{method} seed {seed}: {found.failed} of {found.evaluations}")
+            if found.failed == found.evaluations:
                 failed.append(f"{system} {method} seed {seed}")
-        if bad_g or bad_rollouts:
+        if total.failed or total.rollouts:
             cells_named = f" ({', '.join(named)})" if named else ""
+            all_rollouts = total.counted * rollouts_per_evaluation(config, system)
             warnings.append(
-                f"warning: {system}: {bad_g} of {evaluations} evaluations gave a non-finite g"
-                f"{cells_named}; {bad_rollouts} of {evaluations * per_rollouts} rollouts "
+                f"warning: {system}: {total.failed} of {total.evaluations} evaluations gave a "
+                f"non-finite g{cells_named}; {total.rollouts} of {all_rollouts} rollouts "
                 "were non-finite"
             )
     return warnings, failed
@@ -78,7 +84,7 @@ def _share(count: int, total: int | None, what: str) -> str:
     """``"A of B WHAT (P %)"``, or ``"A WHAT"`` without a total."""
     if not total:
         return f"{count} {what}"
-    return f"{count} of {total} {what} ({100 * count / total:.3g} %)"
+    return f"{count} of {total} {what} ({percent(count, total)})"
 
 
 def failure_line(rows: Sequence[dict], rollouts_per_evaluation: int | None) -> str | None:
@@ -94,14 +100,13 @@ def failure_line(rows: Sequence[dict], rollouts_per_evaluation: int | None) -> s
         ``"non-finite: g in A of B evaluations (P %), R of T rollouts (Q %)"``, each part
         only where its count is non-zero; ``None`` where both are zero.
     """
-    bad_g = sum(not np.isfinite(r["g"]) for r in rows)
-    bad_rollouts = sum(int(r.get("nonfinite_rollouts", 0)) for r in rows)
+    found = _failures(rows)
     parts = []
-    if bad_g:
-        parts.append("g in " + _share(bad_g, len(rows), "evaluations"))
-    if bad_rollouts:
-        total = rollouts_per_evaluation * len(rows) if rollouts_per_evaluation else None
-        parts.append(_share(bad_rollouts, total, "rollouts"))
+    if found.failed:
+        parts.append("g in " + _share(found.failed, found.evaluations, "evaluations"))
+    if found.rollouts:
+        total = rollouts_per_evaluation * found.counted if rollouts_per_evaluation else None
+        parts.append(_share(found.rollouts, total, "rollouts"))
     return f"non-finite: {', '.join(parts)}" if parts else None
 
 
@@ -142,7 +147,7 @@ def summary(rows: Sequence[dict], out: str, config: SweepConfig | None = None) -
         else:
             lines.append(f"  {system} {method}: no finite g")
         rollouts = (
-            _rollouts_per_evaluation(config, system) if config is not None else recorded.get(system)
+            rollouts_per_evaluation(config, system) if config is not None else recorded.get(system)
         )
         failed = failure_line(cell_rows, rollouts)
         if failed:

@@ -70,7 +70,7 @@ from amppi.study.config import (  # noqa: E402
     SweepConfig,
 )
 from amppi.study.manifest import recorded_process  # noqa: E402
-from amppi.study.outcome import nonfinite, summary  # noqa: E402
+from amppi.study.outcome import nonfinite, rollouts_per_evaluation, summary  # noqa: E402
 from amppi.study.output_folder import (  # noqa: E402
     OutputFolderError,
     check_output_folder,
@@ -213,7 +213,7 @@ def _start(
     progress.run_clock()
     carry, design = init(*args)
     history = _host(design, count)
-    progress(np.arange(chunks.design_size), history.g)
+    progress(np.arange(chunks.design_size), history.g, history.nonfinite_rollouts)
     elapsed = progress.finished[: chunks.design_size].copy()
     save(carry, history, elapsed)
     return carry, history, elapsed
@@ -256,7 +256,13 @@ def run_group(
         else (tuple(manifest["methods"]), tuple(manifest["seeds"]))
     )
     label = run_label(group.system, len(methods), len(seeds), config.batch)
-    progress = Progress(config.iterations, label, config.progress)
+    progress = Progress(
+        config.iterations,
+        label,
+        config.progress,
+        methods=methods,
+        rollouts_per_evaluation=rollouts_per_evaluation(config, group.system),
+    )
     chunks = _chunked_run(config, group.system, methods)
     mesh = multi_device.local_mesh()
     seed_keys = jnp.stack([jax.random.key(s) for s in seeds])
@@ -312,6 +318,7 @@ def run_group(
         carry = multi_device.shard_batch(host_carry, mesh)
         resumed_at = float(elapsed[-1]) if len(elapsed) else 0.0
         progress.resume(elapsed)
+        progress(np.zeros(0, int), history.g, history.nonfinite_rollouts)  # the run so far
     done = len(elapsed)
 
     def stopped_at() -> str:
@@ -338,7 +345,8 @@ def run_group(
             chunk = _host(chunk, len(seeds))
             rate = max(rate or 0.0, (time.perf_counter() - chunk_start) / n)
             budget.ran_a_chunk = True
-            progress(np.arange(done, done + n), chunk.g)  # the bar, elapsed_s, the watchdog
+            # the bar, elapsed_s, the watchdog, the failures
+            progress(np.arange(done, done + n), chunk.g, chunk.nonfinite_rollouts)
             history = RunResult(
                 *(np.concatenate(parts, axis=2) for parts in zip(history, chunk, strict=True))
             )

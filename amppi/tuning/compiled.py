@@ -247,7 +247,10 @@ def tune(
     record = storage.settings_record(task, plan, config, seed_list)
 
     label = "tune " + run_label(task.name, len(plan.methods), len(seed_list), batch)
-    compiled.progress = progress = Progress(iterations, label, progress)
+    per_evaluation = config.num_samples * config.num_episodes * config.episode_length
+    compiled.progress = progress = Progress(
+        iterations, label, progress, methods=plan.names, rollouts_per_evaluation=per_evaluation
+    )
     held = contextlib.nullcontext() if folder is None else lock.hold(folder)
     try:
         with held:
@@ -305,14 +308,15 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
         carry, design_history = init(values, keys)
         parts = [jax.device_get(design_history)]
         done = plan.design_size
-        progress(np.arange(done), parts[0].g)
+        progress(np.arange(done), parts[0].g, parts[0].nonfinite_rollouts)
         finished(carry, parts, done)
     else:
         template, _ = jax.eval_shape(compiled.init, values, keys)
         carry, history, elapsed, _ = checkpoint.load(path, template)
         parts, done = [history], len(elapsed)
         progress.resume(elapsed)
-        progress(np.zeros(0, int), history.g)  # no new iteration; the best g so far
+        # no new iteration: the best g and the failures so far
+        progress(np.zeros(0, int), history.g, history.nonfinite_rollouts)
     sizes = _chunk_sizes(plan.iterations - done, chunk_iterations)
     if sizes:
         what = f"chunks of {' and '.join(map(str, sorted(set(sizes))))} iterations"
@@ -322,8 +326,10 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
     for n in sizes:
         carry, chunk = advances[n](values, carry)
         parts.append(jax.device_get(chunk))
-        if not compiled.spec.per_iteration:
-            progress(np.arange(done, done + n), parts[-1].g)
+        if compiled.spec.per_iteration:  # g came per iteration, the rollouts with the chunk
+            progress(np.zeros(0, int), None, parts[-1].nonfinite_rollouts)
+        else:
+            progress(np.arange(done, done + n), parts[-1].g, parts[-1].nonfinite_rollouts)
         done += n
         finished(carry, parts, done)
     return carry, parts

@@ -134,7 +134,7 @@ def tune_host(
     folder = None if out is None else storage.run_folder(out)
     record = storage.settings_record(task, plan, config, seed_list, runner="tune_host")
     label = "tune_host " + run_label(task.name, len(plan.methods), len(seed_list), batch)
-    report = Progress(iterations, label, progress)
+    report = Progress(iterations, label, progress, methods=plan.names)  # rollouts: not counted
     stamp = {
         "settings": record,
         "code": provenance.code_record(),

@@ -209,8 +209,9 @@ class HostRun:
             }
         self.evaluations = self.saved = int(manifest.get("evaluations", 0))
         self.report.resume(np.asarray(elapsed, float))
-        so_far = [history.g.ravel(), np.asarray(self.pending["g"] if pending else [])]
-        self.report(np.zeros(0, int), np.concatenate(so_far))  # the best g so far
+        # the best g and failures of the rows told; the pending values are counted with
+        # their iteration
+        self.report(np.zeros(0, int), history.g)
 
     # -- the run -------------------------------------------------------------------
 
@@ -270,7 +271,8 @@ class HostRun:
             values.append(_host_g(self.evaluate, phi_i, psi_i))
             self.evaluations += 1
             if per_point and (i + 1) % self.num_seeds == 0:  # design iteration i // S done
-                self.report(i // self.num_seeds, values[i + 1 - self.num_seeds : i + 1])
+                point = values[i + 1 - self.num_seeds : i + 1]
+                self.report(i // self.num_seeds, point, shared=True)
             if i + 1 < flat.shape[0]:
                 self.save()
         g = np.asarray(values, np.float32).reshape(order.shape[:-1])
@@ -297,11 +299,15 @@ class HostRun:
                 x = np.asarray(self.steps(report, "design_points", self.keys))  # (S, n, d)
             else:
                 x = self.pending["x"]
+            # a uniform design's points are counted as they finish (_values), but the
+            # first ``before``, taken over from the checkpoint; "worst": its told rows
+            before = len(self.pending["g"]) // self.num_seeds if self.pending else 0
             g = self._values("design", x)
             if plan.initial_design == "worst":
                 worst = np.asarray(jax.vmap(worst_index)(jnp.asarray(g)))
                 x = x[np.arange(self.num_seeds), worst][:, None]
                 g = g[np.arange(self.num_seeds), worst][:, None]
+            uncounted = g[:, :before] if plan.initial_design == "uniform" else g
             self.carry = self.steps(report, "tell_design", self.carry, x, g)
             told_rows = _rows(x, g)
             self.parts.append(
@@ -313,7 +319,7 @@ class HostRun:
                 )
             )
             self.pending = None
-            report(np.arange(design), g)
+            report(np.arange(design), uncounted, shared=True)
             self.save()
             told = design
         for t in range(told, plan.iterations):

@@ -67,6 +67,34 @@ def test_the_summary_gives_each_method_s_non_finite_shares_only_where_any():
     assert failure_line(ROWS[4:6], ROLLOUTS) is None
 
 
+def test_the_summary_and_the_progress_line_count_the_same_failures():
+    """One count (amppi.tuning.progress.failures): seed 0's rows, handed to the sweep's
+    progress line as its (seeds, methods, rows) values, give the summary's numbers."""
+    from amppi.tuning.progress import Progress
+
+    methods = ("random", "bore-mlp", "cma-es")
+    seed0 = [r for r in ROWS if r["seed"] == 0]
+    cells = [[r for r in seed0 if r["method"] == m] for m in methods]
+    g = np.array([[[r["g"] for r in cell] for cell in cells]])
+    bad = np.array([[[r["nonfinite_rollouts"] for r in cell] for cell in cells]])
+    progress = Progress(2, "pendulum", False, methods=methods, rollouts_per_evaluation=ROLLOUTS)
+    progress(np.arange(2), g, bad)
+    assert progress.close().endswith(
+        ", best g -1, failed g: random 1/2 (50 %); non-finite rollouts: random 50 %, cma-es 1.3 %"
+    )
+    lines = summary(seed0, "runs/x", SweepConfig(**SMALL)).splitlines()
+    assert [line for line in lines if line.startswith("    non-finite")] == [
+        f"    non-finite: g in 1 of 2 evaluations (50 %), {ROLLOUTS} of {2 * ROLLOUTS} "
+        "rollouts (50 %)",
+        f"    non-finite: 5 of {2 * ROLLOUTS} rollouts (1.3 %)",
+    ]
+    warnings, failed = sweep.nonfinite(SweepConfig(**SMALL), seed0)
+    assert failed == [] and warnings == [
+        "warning: pendulum: 1 of 6 evaluations gave a non-finite g (random seed 0: 1 of 2); "
+        f"{ROLLOUTS + 5} of {6 * ROLLOUTS} rollouts were non-finite"
+    ]
+
+
 def test_without_the_config_the_summary_reads_the_sizes_from_the_manifest(tmp_path):
     assert (
         "    non-finite: g in 1 of 4 evaluations (25 %), 195 rollouts"

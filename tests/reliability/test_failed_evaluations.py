@@ -1,31 +1,40 @@
 """Failed evaluations say so: a sweep on a system whose step returns NaN warns per
-system with the counts and cells, and exits 4 when a cell has no finite g."""
+system with the counts and cells, gives each method's shares on its progress line, and
+exits 4 when a cell has no finite g."""
 
 import pytest
 
 from amppi.records import rows as result_rows
 from amppi.study import cell_groups, sweep
+from amppi.tuning.progress import percent
 from tests.reliability.test_nonfinite import diverging_pendulum
 
 ARGS = (
     "--systems pendulum --methods random --seeds 2 --iterations 3 --num-initial 1 "
-    "--num-episodes 2 --episode-length 12 --num-samples 8 --no-progress"
+    "--num-episodes 2 --episode-length 12 --num-samples 8"
 ).split()
 ROLLOUTS = 8 * 2 * 12  # K x n_e x n_s behind one evaluation
 
 
-def run(monkeypatch, tmp_path, threshold):
+def run(monkeypatch, tmp_path, threshold, progress=False):
     """``main`` on the pendulum whose state turns NaN for a rod longer than ``threshold``."""
     task = diverging_pendulum(threshold)
     monkeypatch.setattr(cell_groups, "task", lambda system, options=(): task)
-    sweep.main([*ARGS, "--out", str(tmp_path)])
+    sweep.main([*ARGS, "--out", str(tmp_path), *([] if progress else ["--no-progress"])])
+
+
+def progress_line(err: str) -> str:
+    """The group's final progress line on stderr."""
+    (line,) = [x for x in err.splitlines() if x.startswith("pendulum (1 method x 2 seeds): 3/3")]
+    return line
 
 
 def test_every_evaluation_failing_is_warned_and_exits_4_after_writing_everything(
     monkeypatch, tmp_path, capsys
 ):
     with pytest.raises(SystemExit) as exit_info:
-        run(monkeypatch, tmp_path, threshold=0.5)  # the true rod (1.0) diverges: g is NaN
+        # the true rod (1.0) diverges: g is NaN
+        run(monkeypatch, tmp_path, threshold=0.5, progress=True)
     assert exit_info.value.code == sweep.EXIT_FAILED == 4
     captured = capsys.readouterr()
     rows = result_rows.read_results(tmp_path / "results.csv")
@@ -41,6 +50,9 @@ def test_every_evaluation_failing_is_warned_and_exits_4_after_writing_everything
         "(random seed 0: 3 of 3, random seed 1: 3 of 3); "
         f"{bad} of {6 * ROLLOUTS} rollouts were non-finite"
     ]
+    assert progress_line(captured.err).endswith(
+        f", failed g: random 6/6 (100 %); non-finite rollouts: random {percent(bad, 6 * ROLLOUTS)}"
+    )  # no best g: none was finite
     last = captured.err.strip().splitlines()[-1]
     assert last.startswith(
         "error: every evaluation of 2 cell(s) gave a non-finite g "
@@ -49,7 +61,8 @@ def test_every_evaluation_failing_is_warned_and_exits_4_after_writing_everything
 
 
 def test_a_finite_g_with_diverging_rollouts_warns_and_exits_0(monkeypatch, tmp_path, capsys):
-    run(monkeypatch, tmp_path, threshold=1.05)  # the true rod is fine, longer draws diverge
+    # the true rod is fine, longer draws diverge
+    run(monkeypatch, tmp_path, threshold=1.05, progress=True)
     captured = capsys.readouterr()
     rows = result_rows.read_results(tmp_path / "results.csv")
     assert all(r["g"] == r["g"] for r in rows)  # every g finite
@@ -61,6 +74,9 @@ def test_a_finite_g_with_diverging_rollouts_warns_and_exits_0(monkeypatch, tmp_p
         f"{6 * ROLLOUTS} rollouts were non-finite"
     ]
     assert "error:" not in captured.err
+    line = progress_line(captured.err)
+    assert line.startswith("pendulum (1 method x 2 seeds): 3/3 iterations, run ")
+    assert line.endswith(f", non-finite rollouts: random {percent(bad, 6 * ROLLOUTS)}")
 
 
 def test_a_clean_run_says_nothing():
