@@ -1,6 +1,8 @@
-"""AmppiSampler inside Optuna: simple regret and seconds per trial beside Optuna's samplers.
+"""AmppiSampler inside Optuna: regret and seconds per trial beside Optuna's and Syne Tune's.
 
-Run from the repository root (about 5 minutes at its defaults on the 2-core VM, loaded)::
+Run from the repository root (about 7 minutes at its defaults on the 2-core VM, lightly
+loaded, with every sampler's package installed; Syne Tune's BORE and the GP samplers take
+most of it)::
 
     .venv/bin/python -m benchmarks.optuna_sampler \\
         --out benchmarks/results/optuna_sampler/optuna_sampler.md
@@ -15,11 +17,21 @@ sequence in trial order). The samplers:
 - ``amppi:NAME``: :class:`amppi.integrations.optuna.AmppiSampler` with the registry
   optimiser ``NAME`` (``budget=--trials``, ``seed``, ``n_startup_trials=--startup``);
   ``amppi:NAME:KEY=VALUE,...`` passes the optimiser's options;
-- ``optuna:random``, ``optuna:tpe``, ``optuna:gp`` (needs ``torch``),
+- ``optuna:random``, ``optuna:tpe``, ``optuna:gp`` (needs ``torch`` and ``scipy``),
   ``optuna:cmaes`` (needs ``cmaes``): Optuna's ``RandomSampler(seed)``, and
   ``TPESampler``, ``GPSampler``, ``CmaEsSampler`` with ``seed`` and
-  ``n_startup_trials=--startup``, at their other defaults. A sampler whose package is
-  missing is skipped, and the output says so.
+  ``n_startup_trials=--startup``, at their other defaults;
+- ``syne:bore`` (needs ``syne-tune``, which brings ``xgboost`` and ``scikit-learn``):
+  Syne Tune's BORE searcher (``syne_tune.optimizer.schedulers.searchers.bore.Bore``, at
+  its defaults: an XGBoost classifier, ``gamma=0.25``, the acquisition maximised over 500
+  random candidates) driven ask/tell inside the study by :class:`SyneBoreSampler`:
+  every completed trial is told (``on_trial_complete``) before it is asked
+  (``suggest``), with ``random_seed=seed``.
+
+A sampler whose package is missing is skipped with one line saying which package and
+which extra brings it: ``pip install -e ".[bench]"`` (Optuna, pycma, ``cmaes``) and
+``".[bench-peers]"`` (``torch``, ``syne-tune``; PyPI's Linux torch wheel brings about 3 GB
+of CUDA libraries: install the 190 MB CPU wheel first, ``torch==2.13.0+cpu``).
 
 The start-up trials of every model-based sampler come from ``RandomSampler(seed)``, so the
 samplers of one seed share their first ``--startup`` points.
@@ -40,6 +52,7 @@ per-seed regrets and trial times to the same name with ``.json``.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import importlib.util
 import json
 import os
@@ -54,6 +67,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optuna
 
 from amppi.optim import registry  # importing amppi sets the CPU's XLA flags
 from benchmarks.common import machine
@@ -70,6 +84,16 @@ OPTUNA_SAMPLERS: dict[str, str | None] = {
     "gp": "torch",
     "cmaes": "cmaes",
 }
+#: Syne Tune's searchers by short name, and the modules each imports.
+SYNE_SAMPLERS: dict[str, tuple[str, ...]] = {"bore": ("syne_tune", "xgboost", "sklearn")}
+#: The extra of pyproject.toml that installs each package.
+EXTRAS = {
+    "cmaes": "bench",
+    "torch": "bench-peers",
+    "syne_tune": "bench-peers",
+    "xgboost": "bench-peers",
+    "sklearn": "bench-peers",
+}
 DEFAULT_SAMPLERS = (
     "amppi:bore-mlp-local",
     "amppi:bore-mlp",
@@ -78,13 +102,14 @@ DEFAULT_SAMPLERS = (
     "optuna:tpe",
     "optuna:gp",
     "optuna:cmaes",
+    "syne:bore",
     "optuna:random",
 )
 
 
 @dataclass(frozen=True)
 class Spec:
-    """A sampler of the command line: ``amppi:NAME[:OPTIONS]`` or ``optuna:NAME``."""
+    """A sampler of the command line: ``amppi:NAME[:OPTIONS]``, ``optuna:NAME``, ``syne:NAME``."""
 
     text: str
     family: str
@@ -94,7 +119,12 @@ class Spec:
     def missing(self) -> str | None:
         """The package this sampler needs that is not installed, else ``None``."""
         if self.family == "optuna":
-            package = OPTUNA_SAMPLERS[self.name]
+            packages: tuple[str | None, ...] = (OPTUNA_SAMPLERS[self.name],)
+        elif self.family == "syne":
+            packages = SYNE_SAMPLERS[self.name]
+        else:
+            return None
+        for package in packages:
             if package is not None and importlib.util.find_spec(package) is None:
                 return package
         return None
@@ -114,8 +144,17 @@ def parse_sampler(text: str) -> Spec:
                 + ", ".join(f"optuna:{n}" for n in OPTUNA_SAMPLERS)
             )
         return Spec(text, family, rest)
+    if family == "syne":
+        if rest not in SYNE_SAMPLERS:
+            raise ValueError(
+                f"unknown Syne Tune searcher {rest!r} in {text!r}; valid: "
+                + ", ".join(f"syne:{n}" for n in SYNE_SAMPLERS)
+            )
+        return Spec(text, family, rest)
     if family != "amppi":
-        raise ValueError(f"expected amppi:NAME[:KEY=VALUE,...] or optuna:NAME, got {text!r}")
+        raise ValueError(
+            f"expected amppi:NAME[:KEY=VALUE,...], optuna:NAME or syne:NAME, got {text!r}"
+        )
     name, _, option_text = rest.partition(":")
     if name not in registry.NAMES:
         raise ValueError(
@@ -147,11 +186,101 @@ def make_sampler(spec: Spec, seed: int, trials: int, startup: int):
         return AmppiSampler(
             spec.name, budget=trials, seed=seed, n_startup_trials=startup, **dict(spec.options)
         )
+    if spec.family == "syne":
+        return SyneBoreSampler(seed=seed, n_startup_trials=startup)
     samplers = optuna.samplers
     if spec.name == "random":
         return samplers.RandomSampler(seed=seed)
     cls = {"tpe": samplers.TPESampler, "gp": samplers.GPSampler, "cmaes": samplers.CmaEsSampler}
     return cls[spec.name](seed=seed, n_startup_trials=startup)
+
+
+def _syne_domain(name: str, distribution: object):
+    """The Syne Tune domain of one of Optuna's float distributions."""
+    from optuna.distributions import FloatDistribution
+    from syne_tune.config_space import loguniform, uniform
+
+    if not isinstance(distribution, FloatDistribution) or distribution.step is not None:
+        raise ValueError(
+            f"SyneBoreSampler takes continuous floats only; {name!r} is {distribution}"
+        )
+    domain = loguniform if distribution.log else uniform
+    return domain(distribution.low, distribution.high)
+
+
+class SyneBoreSampler(optuna.samplers.BaseSampler):
+    """Syne Tune's BORE searcher as an Optuna sampler, driven ask/tell.
+
+    The first ``n_startup_trials`` trials (and the very first, before a search space is
+    known) come from ``RandomSampler(seed)``, as for every other model-based sampler here.
+    Later, each relative sample first tells the searcher every completed trial it has not
+    seen (``on_trial_complete(number, params, value)``), then asks it (``suggest()``).
+    The searcher minimises; it is built once, on the first relative search space, with
+    ``random_seed=seed`` and its other defaults. Its random configurations (the acquisition's
+    500 candidates) are drawn from the searcher's own seeded ``RandomState``: Syne Tune
+    0.16's ``Bore._get_random_config`` calls ``domain.sample()`` without one, i.e. NumPy's
+    global generator, which would leave the study unseeded.
+    """
+
+    def __init__(self, seed: int, n_startup_trials: int = 10) -> None:
+        self._seed = seed
+        self._n_startup_trials = n_startup_trials
+        self._independent_sampler = optuna.samplers.RandomSampler(seed=seed)
+        self._search_space = optuna.search_space.IntersectionSearchSpace()
+        self._searcher = None
+        self._names: tuple[str, ...] = ()
+        self._told: set[int] = set()
+
+    def reseed_rng(self) -> None:
+        self._independent_sampler.reseed_rng()
+
+    def infer_relative_search_space(self, study, trial) -> dict:
+        space = self._search_space.calculate(study)
+        return {n: d for n, d in space.items() if not d.single()}
+
+    def _make_searcher(self, search_space: dict) -> object:
+        from syne_tune.optimizer.schedulers.searchers.bore import Bore
+
+        class SeededBore(Bore):
+            def _get_random_config(self):
+                return {
+                    k: v.sample(random_state=self.random_state) if hasattr(v, "sample") else v
+                    for k, v in self.config_space.items()
+                }
+
+        config_space = {n: _syne_domain(n, d) for n, d in search_space.items()}
+        return SeededBore(config_space, random_seed=self._seed, init_random=self._n_startup_trials)
+
+    def sample_relative(self, study, trial, search_space: dict) -> dict:
+        from optuna.study import StudyDirection
+        from optuna.trial import TrialState
+
+        if not search_space:
+            return {}
+        if study.direction != StudyDirection.MINIMIZE:
+            raise ValueError("SyneBoreSampler minimises; create the study with 'minimize'")
+        complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        if len(complete) < self._n_startup_trials:
+            return {}
+        if self._searcher is None:
+            self._searcher = self._make_searcher(search_space)
+            self._names = tuple(search_space)
+        elif tuple(search_space) != self._names:
+            raise ValueError(
+                f"the search space changed from {self._names} to {tuple(search_space)}"
+            )
+        for t in complete:
+            if t.number not in self._told:
+                config = {n: t.params[n] for n in self._names}
+                self._searcher.on_trial_complete(t.number, config, float(t.value))
+                self._told.add(t.number)
+        config = self._searcher.suggest()
+        return {n: float(config[n]) for n in self._names}
+
+    def sample_independent(self, study, trial, param_name, param_distribution):
+        return self._independent_sampler.sample_independent(
+            study, trial, param_name, param_distribution
+        )
 
 
 @dataclass(frozen=True)
@@ -301,8 +430,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         nargs="+",
         type=_sampler,
         default=[parse_sampler(s) for s in DEFAULT_SAMPLERS],
-        help="amppi:NAME[:KEY=VALUE,...] (a registry optimiser and its options) or "
-        f"optuna:{{{','.join(OPTUNA_SAMPLERS)}}}; default: {' '.join(DEFAULT_SAMPLERS)}",
+        help="amppi:NAME[:KEY=VALUE,...] (a registry optimiser and its options), "
+        f"optuna:{{{','.join(OPTUNA_SAMPLERS)}}} or syne:{{{','.join(SYNE_SAMPLERS)}}}; "
+        f"default: {' '.join(DEFAULT_SAMPLERS)}",
     )
     parser.add_argument("--seeds", type=_positive, default=5, help="seeds 0..seeds-1")
     parser.add_argument("--trials", type=_positive, default=40, help="trials per study (N)")
@@ -341,17 +471,23 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     versions = [f"optuna {optuna.__version__}"]
-    if importlib.util.find_spec("torch") is not None:
-        import torch
-
-        versions.append(f"torch {torch.__version__}")
+    for distribution in ("torch", "scipy", "cmaes", "syne-tune", "xgboost", "scikit-learn"):
+        try:
+            versions.append(f"{distribution} {importlib.metadata.version(distribution)}")
+        except importlib.metadata.PackageNotFoundError:
+            pass
     head = machine(*versions)
     load_start = _load()
     print(head, flush=True)
     print(f"load average (1, 5, 15 min) at start: {load_start}", flush=True)
     skipped = [(s, s.missing()) for s in args.samplers if s.missing()]
     for spec, package in skipped:
-        print(f"skipped {spec.text}: {package} is not installed", flush=True)
+        extra = EXTRAS.get(package or "", "bench")
+        print(
+            f"skipped {spec.text}: {package} is not installed "
+            f'(pip install -c constraints.txt -e ".[{extra}]")',
+            flush=True,
+        )
     specs = [s for s in args.samplers if not s.missing()]
 
     started = time.perf_counter()

@@ -20,8 +20,12 @@ def test_sampler_specs_are_parsed_and_checked() -> None:
         (("epochs", 200), ("gamma", 0.25)),
     )
     assert optuna_sampler.parse_sampler("optuna:tpe").name == "tpe"
+    assert optuna_sampler.parse_sampler("optuna:cmaes").name == "cmaes"
+    syne = optuna_sampler.parse_sampler("syne:bore")
+    assert (syne.family, syne.name) == ("syne", "bore")
     for bad, match in [
         ("optuna:nosuch", "unknown Optuna sampler"),
+        ("syne:nosuch", "unknown Syne Tune searcher"),
         ("amppi:nosuch", "unknown optimiser"),
         ("amppi:bore-mlp:nosuch=1", "unknown option"),
         ("amppi:bore-mlp:epochs", "KEY=VALUE"),
@@ -49,10 +53,51 @@ def test_flags_are_checked() -> None:
             optuna_sampler.parse_args(bad)
 
 
-def test_a_missing_package_skips_its_sampler(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_missing_package_skips_its_sampler(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.setitem(optuna_sampler.OPTUNA_SAMPLERS, "gp", "no_such_package_here")
+    monkeypatch.setitem(optuna_sampler.SYNE_SAMPLERS, "bore", ("optuna", "no_syne_here"))
     assert optuna_sampler.parse_sampler("optuna:gp").missing() == "no_such_package_here"
+    assert optuna_sampler.parse_sampler("syne:bore").missing() == "no_syne_here"
     assert optuna_sampler.parse_sampler("optuna:random").missing() is None
+    assert optuna_sampler.parse_sampler("amppi:random").missing() is None
+    out = tmp_path / "optuna.md"
+    argv = ["--problems", "branin", "--samplers", "optuna:random", "optuna:gp", "syne:bore"]
+    lines = optuna_sampler.main(
+        [*argv, "--seeds", "1", "--trials", "2", "--startup", "1", "--out", str(out)]
+    )
+    printed = capsys.readouterr().out
+    assert "skipped optuna:gp: no_such_package_here is not installed (pip install" in printed
+    assert "skipped syne:bore: no_syne_here is not installed (pip install" in printed
+    assert [line.split(" | ")[1] for line in lines if line.startswith("| branin")] == [
+        "optuna:random"
+    ]
+    assert "Skipped: optuna:gp (no_such_package_here not installed), syne:bore" in out.read_text()
+
+
+def test_syne_bore_runs_ask_tell_in_a_study_seeded_after_random_start_up() -> None:
+    pytest.importorskip("syne_tune")
+    pytest.importorskip("xgboost")
+    import optuna
+
+    def params(spec: str) -> list[tuple[float, float]]:
+        sampler = optuna_sampler.make_sampler(optuna_sampler.parse_sampler(spec), 3, 8, 4)
+        study = optuna.create_study(direction="minimize", sampler=sampler)
+        study.optimize(
+            lambda t: (
+                (t.suggest_float("x", -5.0, 10.0) - 2.0) ** 2
+                + t.suggest_float("y", 0.1, 10.0, log=True)
+            ),
+            n_trials=8,
+        )
+        return [(t.params["x"], t.params["y"]) for t in study.trials]
+
+    bore, again, random = params("syne:bore"), params("syne:bore"), params("optuna:random")
+    assert bore == again  # seeded: Bore's own candidates come from its RandomState
+    assert bore[:4] == random[:4]  # the start-up trials are RandomSampler(seed)'s
+    assert bore[4:] != random[4:]
+    assert all(-5.0 <= x <= 10.0 and 0.1 <= y <= 10.0 for x, y in bore)
 
 
 def test_a_tiny_run_writes_the_machine_line_the_load_and_a_row_per_sampler(
