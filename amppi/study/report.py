@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,9 +28,16 @@ from amppi.records import atomic
 from amppi.records import rows as result_rows
 from amppi.study.programs import program
 
-__all__ = ["OUTPUTS", "add_without_argument", "main", "read_sweeps", "source", "write_outputs"]
+__all__ = [
+    "OUTPUTS",
+    "add_without_argument",
+    "first_ask",
+    "main",
+    "read_sweeps",
+    "source",
+    "write_outputs",
+]
 
-#: The files :func:`write_outputs` writes.
 #: The files :func:`write_outputs` writes.
 OUTPUTS = ("figure3.png", "table2.md", "stats.md")
 
@@ -98,17 +106,34 @@ def read_sweeps(
     return rows, sources
 
 
+def first_ask(folders: Sequence[Path]) -> int | None:
+    """The first iteration the optimisers chose, after the shared initial design: the
+    largest ``num_initial`` in the folders' ``manifest.json`` (None where none has one)."""
+    designs = set()
+    for folder in folders:
+        manifest = folder / "manifest.json"
+        if manifest.is_file():
+            designs.add(json.loads(manifest.read_text()).get("config", {}).get("num_initial"))
+    return max(designs - {None}, default=None)
+
+
 def write_outputs(
-    rows: list[dict], out_dir: Path, sources: Sequence[str] = (), against: str = "iteration"
+    rows: list[dict],
+    out_dir: Path,
+    sources: Sequence[str] = (),
+    against: str = "iteration",
+    first_ask: int | None = None,
 ) -> None:
     """Write :data:`OUTPUTS` of ``rows`` into ``out_dir`` (the files atomically);
-    Figure 3's x axis is ``against`` (:func:`amppi.analysis.plots.draw_figure3`).
+    Figure 3's x axis is ``against`` (:func:`amppi.analysis.plots.draw_figure3`);
+    ``stats.md`` gives the asks at the bounds from iteration ``first_ask`` on (none if None).
 
     Raises:
         ValueError: a (system, method, seed, iteration, batch_index) appears twice, or a
             cell's seeds hold different iterations (:func:`amppi.analysis.stats.seed_curves`).
     """
-    table, text = plots.table2(rows), stats.report(rows, sources=sources)
+    table = plots.table2(rows)
+    text = stats.report(rows, sources=sources, first_ask=first_ask)
     figure = plots.draw_figure3(rows, against=against)
     atomic.write_atomic_figure(out_dir / "figure3.png", figure, dpi=120)
     atomic.write_atomic(out_dir / "table2.md", table)
@@ -116,7 +141,6 @@ def write_outputs(
 
 
 def main(argv: list[str] | None = None) -> None:
-    """The command line (``python -m experiments.report --help``)."""
     """The command line (``python -m experiments.report --help``)."""
     parser = argparse.ArgumentParser(prog=program("report"), description=__doc__)
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep output folders")
@@ -140,7 +164,7 @@ def main(argv: list[str] | None = None) -> None:
                 "the sweeps overlap: a (system, method, seed, iteration) appears twice (to "
                 "compare sweeps of other --batch, use python -m benchmarks.batch_sweeps)"
             )
-        write_outputs(rows, args.out, sources, args.against)
+        write_outputs(rows, args.out, sources, args.against, first_ask(args.sweeps))
     except (result_rows.ResultsError, ValueError) as error:
         sys.exit(f"error: {error}")
     print(f"{len(rows)} rows; {', '.join(OUTPUTS)} in {args.out}", file=sys.stderr)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,14 +25,6 @@ DESCRIPTION = (
     "the paper's claims; the final choices' comparisons where a folder has "
     "final_choice.csv."
 )
-
-
-def _initial_design_size(folder: Path) -> int | None:
-    """The sweep's ``num_initial`` from its ``manifest.json`` (None if it has none)."""
-    manifest = folder / "manifest.json"
-    if not manifest.is_file():
-        return None
-    return json.loads(manifest.read_text()).get("config", {}).get("num_initial")
 
 
 def read_final_choices(
@@ -93,7 +84,7 @@ def main(argv: list[str] | None = None) -> None:
     their ``final_choice.csv`` where one exists, :func:`read_final_choices`) to ``--out``;
     exits with ``error: ...`` on a missing or corrupt file or a bad ``--without``.
     """
-    from amppi.study.report import add_without_argument, read_sweeps
+    from amppi.study.report import add_without_argument, first_ask, read_sweeps
 
     parser = argparse.ArgumentParser(prog=program("stats"), description=DESCRIPTION)
     parser.add_argument("sweeps", nargs="+", type=Path, help="sweep folders with results.csv")
@@ -106,8 +97,6 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     try:
         rows, sources = read_sweeps(args.sweeps, args.without)
-        designs = {_initial_design_size(folder) for folder in args.sweeps} - {None}
-        first_ask = max(designs, default=None)
         choices, choice_sources = read_final_choices(args.sweeps, args.without)
         text = report(
             rows,
@@ -116,7 +105,7 @@ def main(argv: list[str] | None = None) -> None:
             args.seed,
             args.level,
             args.alpha,
-            first_ask,
+            first_ask(args.sweeps),
             final_choices=choices,
             final_sources=choice_sources,
         )

@@ -438,7 +438,9 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
             out_dir, cells, config.iterations, config.design_size(), config.batch
         )
     results_csv = out_dir / "results.csv"
-    report.write_outputs(rows, out_dir, [report.source(results_csv, len(rows))])
+    report.write_outputs(
+        rows, out_dir, [report.source(results_csv, len(rows))], first_ask=config.design_size()
+    )
     warnings, _ = nonfinite(config, rows)
     for line in warnings:
         print(line, file=sys.stderr)

@@ -1,6 +1,7 @@
 """Figure 3, Table 2 and stats.md from results rows: files written, columns and intervals."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -116,6 +117,19 @@ def test_report_writes_figure_table_and_stats_of_several_sweeps(tmp_path, capsys
     assert "| panda_reach | **bore-mlp** (best) | 3 |" in text
     assert "### panda_reach" in (tmp_path / "out" / "table2.md").read_text()
     assert "stats.md" in capsys.readouterr().err
+
+
+def test_report_gives_the_asks_at_the_bounds_after_the_largest_initial_design(tmp_path):
+    write_sweep(tmp_path / "a", make_rows())
+    write_sweep(tmp_path / "b", make_rows(system="panda_reach"))
+    (tmp_path / "a" / "manifest.json").write_text(json.dumps({"config": {"num_initial": 1}}))
+    (tmp_path / "b" / "manifest.json").write_text(json.dumps({"config": {"num_initial": 2}}))
+    assert report.first_ask([tmp_path / "a", tmp_path / "b"]) == 2
+    assert report.first_ask([tmp_path]) is None  # no manifest: no table
+    report.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")])
+    text = (tmp_path / "out" / "stats.md").read_text()
+    assert "share of its asks (iterations 2 on" in text
+    assert "| panda_reach: method | asks |" in text
 
 
 def test_report_refuses_overlapping_sweeps(tmp_path):

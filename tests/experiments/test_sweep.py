@@ -35,7 +35,9 @@ def test_tiny_sweep_writes_rows_plots_and_resumes(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     table = (tmp_path / "table2.md").read_text()
     assert "| random |" in table and "Fig. 3 at n (mean [95 % CI])" in table
-    assert "| pendulum | **random** (best) | 2 |" in (tmp_path / "stats.md").read_text()
+    stats_md = (tmp_path / "stats.md").read_text()
+    assert "| pendulum | **random** (best) | 2 |" in stats_md
+    assert "## Asks at the search-space boundary" in stats_md
     revision = json.loads((tmp_path / "manifest.json").read_text())["git_revision"]
     assert revision.keys() == {"commit", "dirty"}  # None for both outside a git checkout
     assert revision["commit"] is None or len(revision["commit"]) == 40
