@@ -3,10 +3,10 @@
 # /tmp/lease/snap/CODE (benchmarks/device/pin_code.sh), writing into /tmp/lease/runs/<results
 # path> (unpack $OUT/runs.tgz here over results/ with
 # `tar xzf runs.tgz --strip-components=1 -C results`). A job that fails does not stop the
-# queue. This lease: the MJX Half-Cheetah run (10 seeds, 11 methods, issue 41) resumed on the
-# GPU with 4 CPU cores for its host work, and beside it, on the other cores with the GPU
-# unused, the C-MuJoCo GP-BO rows under the paper's 400-point protocol (issue 42), Half-Cheetah
-# resumed and FetchReach from the start. Each sweep checkpoints every iteration
+# queue. This lease: the MJX FetchReach run (10 seeds, 11 methods, issue 41) resumed from its
+# checkpoint on the GPU with 4 CPU cores for its host work, and beside it, on the other cores
+# with the GPU unused, the C-MuJoCo GP-BO rows under the paper's 400-point protocol (issue 42),
+# both systems resumed from their checkpoints. Each sweep checkpoints every iteration
 # (pre-collection: every few rows), so a lease that ends loses at most what was in flight.
 set -u
 lease=/tmp/lease runs=/tmp/lease/runs
@@ -26,14 +26,14 @@ c_gp() {  # c_gp SYSTEM: the C-MuJoCo GP-BO rows of one system, on cores 4..
     > $lease/c_gp_$1.log 2>&1
 }
 mkdir -p $runs/paper
-for folder in half_cheetah half_cheetah_c_gp; do
+for folder in fetch_reach half_cheetah_c_gp fetch_reach_c_gp; do
   [ -d $lease/results_in/paper/$folder ] && cp -rn $lease/results_in/paper/$folder $runs/paper/
 done
 c_gp half_cheetah &
 c_gp fetch_reach &
-job "mjx half_cheetah" $mjx taskset -c 0-3 python -m experiments.sweep --no-progress --seeds 10 \
-  --iterations 50 --systems half_cheetah --methods all --chunk-iterations 1 \
-  --out $runs/paper/half_cheetah
+job "mjx fetch_reach" $mjx taskset -c 0-3 python -m experiments.sweep --no-progress --seeds 10 \
+  --iterations 50 --systems fetch_reach --methods all --chunk-iterations 1 \
+  --out $runs/paper/fetch_reach
 wait
 tail -n 3 $lease/c_gp_*.log
 echo "queue done $(date -u +%T)"
