@@ -19,6 +19,7 @@ from amppi.outer_loop.builder import (
     RunPlan,
     resolve_methods,
 )
+from amppi.tuning.progress import failures
 from amppi.tuning.result import TuneResult, best_point, row_iterations
 
 __all__ = ["Method"]
@@ -108,15 +109,15 @@ def make_result(task, plan, seed_list, config, history, progress) -> TuneResult:
 
 def failure_warning(names: Sequence[str], g: np.ndarray) -> str | None:
     """One line on the non-finite values of ``g`` ``(methods, seeds, rows)``, or ``None``."""
-    failed = ~np.isfinite(g)
-    if not failed.any():
+    total, counts = failures(g), [failures(g[m]) for m in range(len(names))]
+    if not total.failed:
         return None
     per_method = ", ".join(
-        f"{name} {int(failed[m].sum())}/{failed[m].size}"
-        for m, name in enumerate(names)
-        if failed[m].any()
+        f"{name} {c.failed}/{c.evaluations}"
+        for name, c in zip(names, counts, strict=True)
+        if c.failed
     )
-    line = f"{int(failed.sum())} of {failed.size} evaluations failed (non-finite g): {per_method}"
-    if failed.reshape(failed.shape[0], -1).all(axis=1).any():
+    line = f"{total.failed} of {total.evaluations} evaluations failed (non-finite g): {per_method}"
+    if any(c.failed == c.evaluations for c in counts):
         line += "; a method whose every evaluation failed has no best point"
     return line

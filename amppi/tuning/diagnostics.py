@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from amppi.tuning.progress import failures
+
 if TYPE_CHECKING:
     from amppi.analysis.stats.boundary import BoundaryShare
 
@@ -91,7 +93,7 @@ def diagnose(result: TuneResult) -> tuple[MethodHealth, ...]:
     names = tuple(d.name for d in result.task.space.dims)
     out = []
     for m, method in enumerate(result.methods):
-        known = counts[m] >= 0
+        count = failures(g[m], counts[m])
         share = shares.get(method)
         dims = share.dimensions if share is not None else names
         point = result.best[method]
@@ -106,10 +108,10 @@ def diagnose(result: TuneResult) -> tuple[MethodHealth, ...]:
         out.append(
             MethodHealth(
                 method=method,
-                evaluations=int(g[m].size),
-                failed=int(np.sum(~np.isfinite(g[m]))),
-                rollouts=int(known.sum()) * per_evaluation if known.any() else None,
-                failed_rollouts=int(counts[m][known].sum()) if known.any() else None,
+                evaluations=count.evaluations,
+                failed=count.failed,
+                rollouts=count.counted * per_evaluation if count.counted else None,
+                failed_rollouts=count.rollouts if count.counted else None,
                 boundary=share,
                 best_on_bound=on_bound,
             )
