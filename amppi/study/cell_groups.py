@@ -13,11 +13,14 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from amppi import envs
 from amppi.envs.base import Task
 from amppi.records import rows as result_rows
+
+if TYPE_CHECKING:
+    from amppi.outer_loop import EvalConfig
 
 __all__ = ["GROUPINGS", "Group", "Planned", "cells", "chunk_sizes", "plan_groups", "task"]
 
@@ -66,6 +69,25 @@ class Group:
     seeds: tuple[int, ...]
     cells: tuple[tuple[str, int], ...]
     name: str = ""
+
+
+def run_settings(config: dict, system: str, num_episodes: int) -> tuple[Task, EvalConfig]:
+    """The task (with the run's system options) and the evaluation sizes a run used, from
+    its ``manifest.json``'s ``config``, with ``num_episodes`` episodes per evaluation."""
+    from amppi.outer_loop import EvalConfig
+
+    options = tuple(
+        sorted(
+            (key, value) for name, key, value in config.get("system_options", []) if name == system
+        )
+    )
+    sizes = EvalConfig(
+        num_samples=config.get("num_samples"),
+        horizon=config.get("horizon"),
+        num_episodes=num_episodes,
+        episode_length=config.get("episode_length"),
+    )
+    return envs.make(system, **dict(options)), sizes
 
 
 def cells(config: Planned) -> list[tuple[str, str, int]]:

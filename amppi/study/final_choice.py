@@ -252,21 +252,6 @@ def _rank_system(rows: Sequence[dict], sweep_config, system: str) -> dict:
     return out
 
 
-def _task_and_sizes(system: str, config: dict, episodes: int):
-    from amppi import envs
-    from amppi.outer_loop import EvalConfig
-
-    options = {key: value for s, key, value in config.get("system_options", []) if s == system}
-    task = envs.make(system, **options)
-    sizes = EvalConfig(
-        num_samples=config.get("num_samples"),
-        horizon=config.get("horizon"),
-        num_episodes=episodes,
-        episode_length=config.get("episode_length"),
-    )
-    return task, sizes
-
-
 def reevaluate(
     choices: dict[tuple[str, str, int], dict],
     config: dict,
@@ -289,11 +274,12 @@ def reevaluate(
     import jax.numpy as jnp
 
     from amppi.outer_loop import make_evaluate
+    from amppi.study import cell_groups
 
     out = []
     for system in sorted({s for s, _, _ in choices}):
         keys = [k for k in choices if k[0] == system]
-        task, sizes = _task_and_sizes(system, config, episodes)
+        task, sizes = cell_groups.run_settings(config, system, episodes)
         evaluate = make_evaluate(task, sizes)
 
         def fresh(seed, x, task=task, evaluate=evaluate):

@@ -68,20 +68,9 @@ def best_row(rows: Sequence[dict], system: str, method: str) -> dict:
 
 
 def run_settings(manifest: dict, system: str) -> tuple[Task, EvalConfig]:
-    """The task (with the run's system options) and the episode sizes the run used."""
-    config = manifest["config"]
-    options = tuple(
-        sorted(
-            (key, value) for name, key, value in config.get("system_options", []) if name == system
-        )
-    )
-    sizes = EvalConfig(
-        num_samples=config.get("num_samples"),
-        horizon=config.get("horizon"),
-        num_episodes=1,
-        episode_length=config.get("episode_length"),
-    )
-    return cell_groups.task(system, options), sizes
+    """The task (with the run's system options) and the episode sizes the run used, one
+    episode (:func:`amppi.study.cell_groups.run_settings`)."""
+    return cell_groups.run_settings(manifest["config"], system, num_episodes=1)
 
 
 def _pendulum_frames(trajectory: Trajectory, size: int) -> Frames:
