@@ -137,18 +137,16 @@ def parse_sampler(text: str) -> Spec:
         ValueError: an unknown family, sampler, optimiser or option, or a malformed one.
     """
     family, _, rest = text.partition(":")
-    if family == "optuna":
-        if rest not in OPTUNA_SAMPLERS:
+    peers = {
+        "optuna": ("Optuna sampler", OPTUNA_SAMPLERS),
+        "syne": ("Syne Tune searcher", SYNE_SAMPLERS),
+    }
+    if family in peers:
+        kind, names = peers[family]
+        if rest not in names:
             raise ValueError(
-                f"unknown Optuna sampler {rest!r} in {text!r}; valid: "
-                + ", ".join(f"optuna:{n}" for n in OPTUNA_SAMPLERS)
-            )
-        return Spec(text, family, rest)
-    if family == "syne":
-        if rest not in SYNE_SAMPLERS:
-            raise ValueError(
-                f"unknown Syne Tune searcher {rest!r} in {text!r}; valid: "
-                + ", ".join(f"syne:{n}" for n in SYNE_SAMPLERS)
+                f"unknown {kind} {rest!r} in {text!r}; valid: "
+                + ", ".join(f"{family}:{n}" for n in names)
             )
         return Spec(text, family, rest)
     if family != "amppi":
