@@ -30,7 +30,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
-import json
 import shlex
 import signal
 import sys
@@ -54,6 +53,7 @@ from amppi.records import rows as result_rows  # noqa: E402
 from amppi.records.manifest import code_that_ran  # noqa: E402
 from amppi.study import (  # noqa: E402
     cell_groups,
+    cells,
     checkpoint,
     executors,
     pre_collection,
@@ -111,36 +111,6 @@ __all__ = [
 _Progress = Progress  # the run's reporter (amppi.tuning.progress)
 
 
-def _cell_rows(
-    task, system, method, seed, result: RunResult, m: int, s: int, elapsed, index
-) -> list[dict]:
-    """The rows of one (method, seed) cell out of a batched run's result: one per
-    evaluation, ``index`` its ``(iteration, batch_index)``, ``elapsed`` per iteration."""
-    x = np.asarray(result.x[s, m])
-    named = task.named_values(jnp.asarray(x))
-    phi, psi = ({k: np.asarray(v) for k, v in named[c].items()} for c in ("phi", "psi"))
-    rows = []
-    for r, (t, j) in enumerate(index):
-        rows.append(
-            {
-                "system": system,
-                "method": method,
-                "seed": seed,
-                "iteration": t,
-                "batch_index": j,
-                "g": float(result.g[s, m, r]),
-                "g_std": float(result.g_std[s, m, r]),
-                "x": json.dumps([float(v) for v in x[r]]),
-                "phi": json.dumps({k: float(v[r]) for k, v in phi.items()}),
-                "psi": json.dumps({k: float(v[r]) for k, v in psi.items()}),
-                "nonfinite_rollouts": int(result.nonfinite_rollouts[s, m, r]),
-                "kept_plan_steps": int(result.kept_plan_steps[s, m, r]),
-                "elapsed_s": float(elapsed[t]),
-            }
-        )
-    return rows
-
-
 def chunk_program(chunks, mesh, n: int):
     """The jitted ``carry -> (carry, history)`` of ``n`` iterations, seeds over ``mesh``."""
     return jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
@@ -169,30 +139,6 @@ def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str]):
     """The :class:`~amppi.outer_loop.ChunkedRun` of ``methods`` in lock-step on ``system``,
     with no ``on_iteration`` host callback: JAX's persistent cache keeps no such program."""
     return run_plan(config, methods).chunked_run(config.task(system), config.eval_config())
-
-
-def _write_cells(
-    config: SweepConfig,
-    group: Group,
-    out_dir: Path,
-    methods: Sequence[str],
-    seeds: Sequence[int],
-    history: RunResult,
-    elapsed: np.ndarray,
-) -> None:
-    """Write the group's cells out of the run's ``(seeds, methods, evaluations, ...)``
-    history, ``elapsed`` ``(iterations,)``."""
-    task = config.task(group.system)
-    index = result_rows.row_index(config.iterations, config.design_size(), config.batch)
-    for m, method in enumerate(methods):
-        for s, seed in enumerate(seeds):
-            if (method, seed) in group.cells:
-                rows = _cell_rows(task, group.system, method, seed, history, m, s, elapsed, index)
-                result_rows.write_cell(
-                    result_rows.cell_path(out_dir, group.system, method, seed),
-                    rows,
-                    resume.cell_record(config, group.system, method, seed),
-                )
 
 
 def _start(
@@ -359,7 +305,7 @@ def run_group(
         progress.close()
     run_s = progress.now() - resumed_at
     compile_s = progress.compile_s
-    _write_cells(config, group, out_dir, methods, seeds, history, elapsed)
+    cells.write_cells(config, group, out_dir, methods, seeds, history, elapsed)
     resume.remove_checkpoint(out_dir, path)
     return {
         "system": group.system,
