@@ -35,6 +35,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from amppi.workarounds import xla_flags  # noqa: E402
@@ -141,28 +142,53 @@ def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str]):
     return run_plan(config, methods).chunked_run(config.task(system), config.eval_config())
 
 
+def compile_side_by_side(lowered: dict) -> dict:
+    """Each lowered program compiled, all at once in threads: XLA compiles without holding
+    Python's GIL, so on several cores a group's programs compile side by side (the same
+    executables, so the same rows, as compiled one after the other)."""
+    if len(lowered) < 2:
+        return {name: program.compile() for name, program in lowered.items()}
+    with ThreadPoolExecutor(max_workers=len(lowered)) as pool:
+        futures = {name: pool.submit(program.compile) for name, program in lowered.items()}
+        return {name: future.result() for name, future in futures.items()}
+
+
 def _start(
-    chunks, mesh, keys, count: int, progress: Progress, save: Callable, pretrain_g=None
+    chunks,
+    mesh,
+    keys,
+    count: int,
+    progress: Progress,
+    save: Callable,
+    lengths: set[int],
+    pretrain_g=None,
 ) -> tuple:
-    """A fresh group: compile ``init``, evaluate the shared initial design, checkpoint it.
+    """A fresh group: compile ``init`` and the chunk programs of ``lengths`` iterations
+    side by side (:func:`compile_side_by_side`; the chunks are lowered on ``init``'s output
+    shapes, which give the same programs as its output), evaluate the shared initial
+    design, checkpoint it.
 
     ``keys`` are the sharded (possibly padded) seed keys, of which ``count`` are real;
     ``pretrain_g`` ``(count, pretrain_size)``, the pre-collection's values
     (:mod:`amppi.study.pre_collection`), or ``None`` where no optimiser asks for one.
 
     Returns:
-        ``(carry, host history, elapsed seconds per iteration)``.
+        ``(carry, host history, elapsed seconds per iteration, compiled chunk programs by
+        length)``.
     """
     args = (keys,) if pretrain_g is None else (keys, multi_device.shard_batch(pretrain_g, mesh))
     with progress.compiling():
-        init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(*args).compile()
+        init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(*args)
+        carry_shapes = init.out_info[0]
+        chunk_programs = {n: chunk_program(chunks, mesh, n).lower(carry_shapes) for n in lengths}
+        compiled = compile_side_by_side({"init": init, **chunk_programs})
     progress.run_clock()
-    carry, design = init(*args)
+    carry, design = compiled.pop("init")(*args)
     history = _host(design, count)
     progress(np.arange(chunks.design_size), history.g, history.nonfinite_rollouts)
     elapsed = progress.finished[: chunks.design_size].copy()
     save(carry, history, elapsed)
-    return carry, history, elapsed
+    return carry, history, elapsed, compiled
 
 
 def run_group(
@@ -253,12 +279,16 @@ def run_group(
                     group.name or group.system,
                 )
             )
-        carry, history, elapsed = _start(chunks, mesh, keys, len(seeds), progress, save, pretrain_g)
+        lengths = set(chunk_sizes(config.iterations - chunks.design_size, config.chunk_iterations))
+        carry, history, elapsed, compiled = _start(
+            chunks, mesh, keys, len(seeds), progress, save, lengths, pretrain_g
+        )
         if chunks.pretrain_size:
             pretrain_path.unlink(missing_ok=True)  # the fitted states are in the checkpoint
         resumed_at = 0.0
         budget.ran_a_chunk |= chunks.design_size > 0
     else:
+        compiled = {}
         template, _ = jax.eval_shape(jax.vmap(chunks.init), seed_keys)
         host_carry, history, elapsed, _ = checkpoint.load(path, template)
         carry = multi_device.shard_batch(host_carry, mesh)
@@ -275,8 +305,12 @@ def run_group(
 
     budget.stop.check(stopped_at())
     sizes = chunk_sizes(config.iterations - done, config.chunk_iterations)
-    with progress.compiling():
-        compiled = {n: chunk_program(chunks, mesh, n).lower(carry).compile() for n in set(sizes)}
+    missing = set(sizes) - compiled.keys()  # a resumed group's: none compiled yet
+    if missing:
+        with progress.compiling():
+            compiled |= compile_side_by_side(
+                {n: chunk_program(chunks, mesh, n).lower(carry) for n in missing}
+            )
     progress.start()
     if on_stall is not None and config.stall_timeout > 0:
         progress.guard = watchdog.StallWatchdog(config.stall_timeout, on_stall).start()
