@@ -37,6 +37,7 @@ ROOMS = (
     "spaces",
     "distributions",
     "workarounds",  # XLA flags, LAPACK off the thread pool
+    "compile",  # lowered programs compiled side by side
     "checks",  # argument checks
     "defaults",  # defaults shared by several rooms
 )

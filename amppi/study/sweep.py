@@ -35,7 +35,6 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from amppi.workarounds import xla_flags  # noqa: E402
@@ -47,6 +46,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from amppi import multi_device  # noqa: E402
+from amppi.compile import compile_side_by_side  # noqa: E402
 from amppi.outer_loop import RunResult  # noqa: E402
 from amppi.outer_loop.builder import RunPlan, resolve_methods  # noqa: E402
 from amppi.records import atomic, host, lock, provenance  # noqa: E402
@@ -142,17 +142,6 @@ def _chunked_run(config: SweepConfig, system: str, methods: Sequence[str]):
     return run_plan(config, methods).chunked_run(config.task(system), config.eval_config())
 
 
-def compile_side_by_side(lowered: dict) -> dict:
-    """Each lowered program compiled, all at once in threads: XLA compiles without holding
-    Python's GIL, so on several cores a group's programs compile side by side (the same
-    executables, so the same rows, as compiled one after the other)."""
-    if len(lowered) < 2:
-        return {name: program.compile() for name, program in lowered.items()}
-    with ThreadPoolExecutor(max_workers=len(lowered)) as pool:
-        futures = {name: pool.submit(program.compile) for name, program in lowered.items()}
-        return {name: future.result() for name, future in futures.items()}
-
-
 def _start(
     chunks,
     mesh,
@@ -164,9 +153,9 @@ def _start(
     pretrain_g=None,
 ) -> tuple:
     """A fresh group: compile ``init`` and the chunk programs of ``lengths`` iterations
-    side by side (:func:`compile_side_by_side`; the chunks are lowered on ``init``'s output
-    shapes, which give the same programs as its output), evaluate the shared initial
-    design, checkpoint it.
+    side by side (:func:`amppi.compile.compile_side_by_side`; the chunks are lowered on
+    ``init``'s output shapes, which give the same programs as its output), evaluate the
+    shared initial design, checkpoint it.
 
     ``keys`` are the sharded (possibly padded) seed keys, of which ``count`` are real;
     ``pretrain_g`` ``(count, pretrain_size)``, the pre-collection's values

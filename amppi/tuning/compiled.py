@@ -29,6 +29,7 @@ import numpy as np
 from jaxtyping import Array
 
 from amppi.checks import check_int
+from amppi.compile import compile_side_by_side
 from amppi.envs.base import Env, Task
 from amppi.outer_loop import ChunkedRun, EvalConfig, RunResult, checkpoint
 from amppi.outer_loop.builder import RunPlan
@@ -61,6 +62,7 @@ class _Compiled:
         self.spec = spec
         self.progress: Progress | None = None
         self.executables: dict[tuple, Any] = {}
+        self.carry_shapes: dict[tuple, Any] = {}  # init's output shapes, by its key
         self.init = jax.jit(self._init)
         self.advance = jax.jit(self._advance, static_argnames="n")
 
@@ -82,16 +84,42 @@ class _Compiled:
         chunks = self.chunks(values)
         return jax.vmap(lambda c: chunks.advance(c, n))(carry)
 
-    def executable(self, name: str, n: int | None, *args):
-        """The compiled ``init`` or ``advance(·, n)`` for these argument shapes (cached)."""
+    @staticmethod
+    def _key(name: str, n: int | None, args) -> tuple:
         shapes = [
             (a.shape, str(a.dtype), getattr(a, "weak_type", False)) for a in jax.tree.leaves(args)
         ]
-        key = (name, n, jax.tree.structure(args), tuple(shapes))
-        if key not in self.executables:
-            lowered = self.init.lower(*args) if name == "init" else self.advance.lower(*args, n=n)
-            self.executables[key] = lowered.compile()
-        return self.executables[key]
+        return (name, n, jax.tree.structure(args), tuple(shapes))
+
+    def lower(self, name: str, n: int | None, args: tuple):
+        """``init`` or ``advance(·, n)`` lowered at the shapes of ``args``."""
+        return self.init.lower(*args) if name == "init" else self.advance.lower(*args, n=n)
+
+    def start_programs(self, values: _Values, keys: Array, lengths: set[int]) -> tuple:
+        """``(init, {n: advance(·, n)})`` compiled for a fresh run, side by side: the chunks
+        lowered on ``init``'s output shapes (kept, so that a second run of these shapes
+        lowers nothing)."""
+        request = ("init", None, (values, keys))
+        key, lowered = self._key(*request), {}
+        if key not in self.carry_shapes:
+            lowered["init"] = self.lower(*request)
+            self.carry_shapes[key] = lowered["init"].out_info[0]
+        wanted = {n: ("advance", n, (values, self.carry_shapes[key])) for n in lengths}
+        programs = self.executables_for({"init": request, **wanted}, lowered)
+        return programs.pop("init"), programs
+
+    def executables_for(self, wanted: dict[Any, tuple], lowered: dict | None = None) -> dict:
+        """``{label: compiled}`` for ``wanted`` ``{label: (name, n, args)}``: ``init`` or
+        ``advance(·, n)`` at those argument shapes (arrays or ``jax.ShapeDtypeStruct``),
+        cached; the missing ones lowered (or taken from ``lowered`` ``{label: Lowered}``)
+        and compiled side by side (:func:`amppi.compile.compile_side_by_side`)."""
+        keys = {label: self._key(*request) for label, request in wanted.items()}
+        given, lowered = lowered or {}, {}
+        for label, request in wanted.items():
+            if keys[label] not in self.executables and keys[label] not in lowered:
+                lowered[keys[label]] = given.get(label) or self.lower(*request)
+        self.executables |= compile_side_by_side(lowered)
+        return {label: self.executables[key] for label, key in keys.items()}
 
 
 @functools.lru_cache(maxsize=16)
@@ -302,8 +330,9 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
 
     if manifest is None:
         start = "the initial design" if plan.design_size else "the optimisers' start"
-        with progress.compiling(start):
-            init = compiled.executable("init", None, values, keys)
+        lengths = set(_chunk_sizes(plan.iterations - plan.design_size, chunk_iterations))
+        with progress.compiling(start + "".join(f" and {n}-iteration chunks" for n in lengths)):
+            init, advances = compiled.start_programs(values, keys, lengths)
         progress.run_clock()
         carry, design_history = init(values, keys)
         parts = [jax.device_get(design_history)]
@@ -317,11 +346,14 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
         progress.resume(elapsed)
         # no new iteration: the best g and the failures so far
         progress(np.zeros(0, int), history.g, history.nonfinite_rollouts)
+        advances = {}
     sizes = _chunk_sizes(plan.iterations - done, chunk_iterations)
-    if sizes:
-        what = f"chunks of {' and '.join(map(str, sorted(set(sizes))))} iterations"
+    missing = set(sizes) - advances.keys()  # a resumed run's: none compiled yet
+    if missing:
+        what = f"chunks of {' and '.join(map(str, sorted(missing)))} iterations"
         with progress.compiling(what):
-            advances = {n: compiled.executable("advance", n, values, carry) for n in sizes}
+            wanted = {n: ("advance", n, (values, carry)) for n in missing}
+            advances |= compiled.executables_for(wanted)
     progress.start()
     for n in sizes:
         carry, chunk = advances[n](values, carry)
