@@ -2,6 +2,22 @@
 every chunk, in :mod:`amppi.outer_loop.checkpoint`'s format (which :func:`amppi.tune`'s
 ``out=`` shares)."""
 
-from amppi.outer_loop.checkpoint import FORMAT, CheckpointError, load, read_manifest, save
+from amppi.outer_loop.checkpoint import (
+    FORMAT,
+    CheckpointError,
+    load,
+    open_archive,
+    read_manifest,
+    read_member,
+    save,
+)
 
-__all__ = ["FORMAT", "CheckpointError", "load", "read_manifest", "save"]
+__all__ = [
+    "FORMAT",
+    "CheckpointError",
+    "load",
+    "open_archive",
+    "read_manifest",
+    "read_member",
+    "save",
+]

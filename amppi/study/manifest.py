@@ -34,8 +34,6 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from amppi import envs
 from amppi.optim import registry as optim
 from amppi.records import host, provenance
@@ -173,9 +171,9 @@ def _pre_collection_rows(path: Path) -> int | None:
     if not path.exists():
         return None
     try:
-        with np.load(path) as archive:
-            return int(archive["g"].shape[1])
-    except Exception:  # noqa: BLE001  (an unreadable file is reported by the run itself)
+        with checkpoint.open_archive(path) as archive:
+            return int(checkpoint.read_member(path, archive, "g").shape[1])
+    except (checkpoint.CheckpointError, IndexError):  # the run itself reports the file
         return None
 
 

@@ -6,6 +6,7 @@ import signal
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import amppi
@@ -161,3 +162,14 @@ def test_a_resumed_sweep_appends_its_process(tmp_path):
     assert manifest["settings"]["pendulum"]["num_samples"] is not None
     assert manifest["cell_code"][0]["cells"] == 2
     assert manifest["git_revision"].keys() == {"commit", "dirty"}  # HEAD when written, as before
+
+
+def test_a_pre_collection_file_gives_its_rows_and_an_unreadable_one_none(tmp_path):
+    path = tmp_path / "pendulum.pretrain.npz"
+    assert sweep_manifest._pre_collection_rows(path) is None  # no file
+    np.savez(path, g=np.zeros((2, 7)))
+    assert sweep_manifest._pre_collection_rows(path) == 7
+    path.write_bytes(b"not an archive")
+    assert sweep_manifest._pre_collection_rows(path) is None
+    np.savez(path, other=np.zeros(3))
+    assert sweep_manifest._pre_collection_rows(path) is None  # no member g
