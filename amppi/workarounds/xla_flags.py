@@ -9,11 +9,27 @@ Under jaxlib 0.10 CPU runs also turn XNNPACK off (:data:`JAXLIB_0_10_CPU_FLAGS`)
 CPU results keep the values they were made with (``docs/provenance.md``); the hangs of
 that runtime are :mod:`amppi.workarounds.linalg`'s and :mod:`amppi.study.watchdog`'s.
 
+OpenBLAS's idle threads sleep at once (:data:`OPENBLAS_THREAD_TIMEOUT`, on every
+platform). jaxlib's CPU LAPACK kernels (the GP fits' Cholesky factors and triangular
+solves) call SciPy's OpenBLAS, which splits even a 50 x 50 solve over its threads (one a
+core) and by default keeps each idle thread spinning for 2^28 cycles (about 0.1 s) before
+it sleeps, while the caller spins until its share is done. The fits make such calls back
+to back, so those threads never sleep: a process beside them takes a core that a spinner
+then competes for, the thread with the work waits, and the GP methods slowed far more than
+the CPU they lost (``gp-homo-map``'s ``minimize`` on Hartmann6 beside one busy process:
+120-220 s a run instead of 5.7 s with the timeout; ``benchmarks/gp_load.py``,
+``benchmarks/RESULTS.md``). At the least timeout (2^4 cycles) an idle thread sleeps at
+once; the thread count, and with it every result, stays as it was (how OpenBLAS splits a
+call over its threads sets its rounding: one thread gives other bits). OpenBLAS reads the
+variable when it loads (SciPy's at JAX's first LAPACK call, or ``import scipy.linalg``),
+so it is set in the environment, unless it is set already.
+
 ``import amppi`` applies them (:func:`configure_on_import`): XLA reads ``XLA_FLAGS``
 when JAX starts its backend (the first device query or computation), not when ``jax``
 is imported, so importing amppi after ``import jax`` still works. Where JAX has already
-started, the flags can no longer take effect and one warning says so. Set
-``AMPPI_XLA_FLAGS=0`` to leave ``XLA_FLAGS`` alone.
+started, the flags can no longer take effect and one warning says so; where SciPy's
+OpenBLAS has already loaded, one warning says so for the timeout. Set
+``AMPPI_XLA_FLAGS=0`` to leave ``XLA_FLAGS`` and ``OPENBLAS_THREAD_TIMEOUT`` alone.
 """
 
 from __future__ import annotations
@@ -27,11 +43,14 @@ from importlib import metadata
 __all__ = [
     "CPU_FLAGS",
     "JAXLIB_0_10_CPU_FLAGS",
+    "OPENBLAS_THREAD_TIMEOUT",
     "OPT_OUT",
     "compilation_cache_dir",
     "configure",
     "configure_on_import",
+    "configure_openblas",
     "cpu_flags",
+    "openblas_loaded",
 ]
 
 #: Set on every CPU run: XLA's fusion emitters off (the module docstring).
@@ -43,7 +62,13 @@ JAXLIB_0_10_CPU_FLAGS = (
 )
 
 
-#: The environment variable that, set to ``0``, keeps ``import amppi`` off ``XLA_FLAGS``.
+#: ``OPENBLAS_THREAD_TIMEOUT``: an idle OpenBLAS thread spins 2^N cycles before it sleeps;
+#: 4 is OpenBLAS's least (its default: 28). The module docstring says why.
+OPENBLAS_THREAD_TIMEOUT = "4"
+_TIMEOUT_VARIABLE = "OPENBLAS_THREAD_TIMEOUT"
+
+#: The environment variable that, set to ``0``, keeps ``import amppi`` off ``XLA_FLAGS``
+#: and ``OPENBLAS_THREAD_TIMEOUT``.
 OPT_OUT = "AMPPI_XLA_FLAGS"
 
 
@@ -64,8 +89,22 @@ def cpu_flags() -> str:
     return f"{CPU_FLAGS} {JAXLIB_0_10_CPU_FLAGS}" if jaxlib.startswith("0.10.") else CPU_FLAGS
 
 
+def configure_openblas() -> None:
+    """Set ``OPENBLAS_THREAD_TIMEOUT`` to :data:`OPENBLAS_THREAD_TIMEOUT` unless it is set
+    (call before SciPy's OpenBLAS loads: :func:`openblas_loaded`)."""
+    os.environ.setdefault(_TIMEOUT_VARIABLE, OPENBLAS_THREAD_TIMEOUT)
+
+
+def openblas_loaded() -> bool:
+    """Whether SciPy's linear algebra, and with it the OpenBLAS that jaxlib's CPU LAPACK
+    calls, has loaded in this process (it has read ``OPENBLAS_THREAD_TIMEOUT``)."""
+    return "scipy.linalg" in sys.modules
+
+
 def configure() -> None:
-    """Add the CPU flags to ``XLA_FLAGS`` unless a CUDA plugin is installed (call before jax)."""
+    """Set ``OPENBLAS_THREAD_TIMEOUT`` (:func:`configure_openblas`) and add the CPU flags to
+    ``XLA_FLAGS`` unless a CUDA plugin is installed (call before jax and SciPy)."""
+    configure_openblas()
     flags = cpu_flags()
     if has_cuda_plugin() or flags in os.environ.get("XLA_FLAGS", ""):
         return
@@ -80,10 +119,23 @@ def jax_started() -> bool:
 
 def configure_on_import() -> None:
     """:func:`configure`, run by ``import amppi``; warns once where JAX has already
-    started without the flags (they would apply to the next process only), and does
-    nothing when ``AMPPI_XLA_FLAGS=0``."""
+    started without the flags, and once where SciPy's OpenBLAS has already loaded without
+    the timeout (either would apply to the next process only), and does nothing when
+    ``AMPPI_XLA_FLAGS=0``."""
     if os.environ.get(OPT_OUT) == "0":
         return
+    if _TIMEOUT_VARIABLE not in os.environ and openblas_loaded():
+        warnings.warn(
+            "amppi was imported after SciPy's linear algebra loaded, so its OpenBLAS thread "
+            f"timeout ({_TIMEOUT_VARIABLE}={OPENBLAS_THREAD_TIMEOUT}) does not apply: GP fits "
+            "on the CPU may run many times slower beside other processes, OpenBLAS's idle "
+            "threads spinning. Import amppi before scipy.linalg, or set "
+            f"{_TIMEOUT_VARIABLE}={OPENBLAS_THREAD_TIMEOUT} in the environment; "
+            f"{OPT_OUT}=0 silences this.",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    configure_openblas()  # for the processes this one starts
     if not jax_started():
         configure()
         return

@@ -1,3 +1,4 @@
+import json
 import os
 import subprocess
 import sys
@@ -31,9 +32,21 @@ def test_the_xnnpack_flags_are_for_jaxlib_0_10_only(monkeypatch):
     assert xla_flags.cpu_flags() == xla_flags.CPU_FLAGS
 
 
+def test_configure_sets_the_openblas_timeout_unless_set(monkeypatch):
+    monkeypatch.delenv("OPENBLAS_THREAD_TIMEOUT", raising=False)
+    monkeypatch.setattr(xla_flags, "has_cuda_plugin", lambda: True)  # on GPU builds too
+    xla_flags.configure()
+    assert os.environ["OPENBLAS_THREAD_TIMEOUT"] == xla_flags.OPENBLAS_THREAD_TIMEOUT == "4"
+    monkeypatch.setenv("OPENBLAS_THREAD_TIMEOUT", "10")  # the user's own value stays
+    xla_flags.configure()
+    assert os.environ["OPENBLAS_THREAD_TIMEOUT"] == "10"
+
+
 def _python(code: str, **env: str) -> subprocess.CompletedProcess:
-    """``code`` in a fresh interpreter without XLA_FLAGS (plus ``env``)."""
-    clean = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", xla_flags.OPT_OUT)}
+    """``code`` in a fresh interpreter without XLA_FLAGS and OPENBLAS_THREAD_TIMEOUT (plus
+    ``env``)."""
+    unset = ("XLA_FLAGS", "OPENBLAS_THREAD_TIMEOUT", xla_flags.OPT_OUT)
+    clean = {k: v for k, v in os.environ.items() if k not in unset}
     return subprocess.run(
         [sys.executable, "-c", code],
         env={**clean, **env},
@@ -75,6 +88,54 @@ def test_importing_amppi_after_jax_started_warns_once():
 def test_the_opt_out_leaves_xla_flags_alone():
     flags, warned = _python(REPORT.format(before="pass"), **{xla_flags.OPT_OUT: "0"}).stdout.split()
     assert flags == "''" and warned == "0"
+
+
+# The timeout each OpenBLAS mapped into the process read when it loaded (its exported
+# openblas_thread_timeout(); 0: the variable was unset), after a LAPACK call of JAX's.
+TIMEOUTS = (
+    "import ctypes, json, os, sys, warnings\n"
+    "warnings.simplefilter('always')\n"
+    "with warnings.catch_warnings(record=True) as caught:\n"
+    "    {before}\n"
+    "    import amppi\n"
+    "import jax.numpy as jnp\n"
+    "jnp.linalg.cholesky(jnp.eye(4)).block_until_ready()  # SciPy's OpenBLAS loads here\n"
+    "paths = sorted({{line.split()[-1] for line in open('/proc/self/maps')\n"
+    "                 if 'openblas' in line.rsplit('/', 1)[-1].lower()}})\n"
+    "libraries = [ctypes.CDLL(p) for p in paths]\n"
+    "read = [lib.openblas_thread_timeout() for lib in libraries\n"
+    "        if hasattr(lib, 'openblas_thread_timeout')]\n"
+    "warned = sum('OPENBLAS_THREAD_TIMEOUT' in str(w.message) for w in caught)\n"
+    "print(json.dumps({{'scipy': any('scipy' in p for p in paths), 'read': read,\n"
+    "                  'warned': warned, 'env': os.environ.get('OPENBLAS_THREAD_TIMEOUT')}}))\n"
+)
+
+
+def _timeouts(before: str = "pass", **env: str) -> dict:
+    found = json.loads(_python(TIMEOUTS.format(before=before), **env).stdout.splitlines()[-1])
+    if not (found["scipy"] and found["read"]):
+        pytest.skip("no OpenBLAS that exports openblas_thread_timeout behind SciPy here")
+    return found
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="reads /proc/self/maps")
+def test_importing_amppi_sets_the_openblas_timeout_that_jaxlib_s_lapack_reads():
+    # jaxlib's CPU LAPACK kernels call SciPy's OpenBLAS: every OpenBLAS loaded after
+    # import amppi read the timeout (benchmarks/gp_load.py: without it, GP fits spin)
+    found = _timeouts()
+    assert found["read"] and set(found["read"]) == {int(xla_flags.OPENBLAS_THREAD_TIMEOUT)}
+    assert found["env"] == xla_flags.OPENBLAS_THREAD_TIMEOUT and found["warned"] == 0
+    assert set(_timeouts(OPENBLAS_THREAD_TIMEOUT="12")["read"]) == {12}  # the user's value
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="reads /proc/self/maps")
+def test_importing_amppi_after_scipy_linalg_warns_once_that_the_timeout_is_late():
+    found = _timeouts("import scipy.linalg")
+    assert found["warned"] == 1 and int(xla_flags.OPENBLAS_THREAD_TIMEOUT) not in found["read"]
+    assert found["env"] == xla_flags.OPENBLAS_THREAD_TIMEOUT  # for the processes it starts
+    assert _timeouts("import scipy.linalg", OPENBLAS_THREAD_TIMEOUT="4")["warned"] == 0
+    opted_out = _timeouts("import scipy.linalg", **{xla_flags.OPT_OUT: "0"})
+    assert opted_out["warned"] == 0 and opted_out["env"] is None and set(opted_out["read"]) == {0}
 
 
 def test_the_compilation_cache_goes_to_the_user_s_cache_folder(monkeypatch, tmp_path):
