@@ -44,6 +44,8 @@ README_PROTOCOLS = [
     ("paper/panda_reach", "map", "the `-map` variants MAP-online with zero prior mean"),
     ("paper/half_cheetah", "online", "online (hyper-parameters refitted each iteration on the"),
     ("paper/half_cheetah", "map", "at this code the sweep had no pre-collection"),
+    ("paper/fetch_reach", "online", "online (hyper-parameters refitted each iteration on the"),
+    ("paper/fetch_reach", "map", "at this code the sweep had no pre-collection"),
     ("paper/pendulum_gp_pretrained", "prefit", "hyper-parameters fitted once on 400 pre-collected"),
     ("paper/pendulum_lambda_log_gp", "prefit?", "400 points (`PAPER_PRETRAIN_POINTS`), and the"),
     ("panda_wide/cpu_reduced", "online", "`gp-homo` and `gp-hetero` refit at every ask (online)"),
