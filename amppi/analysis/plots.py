@@ -18,14 +18,16 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
 import numpy as np
-from matplotlib.figure import Figure
 
 from amppi.analysis import stats
 from amppi.analysis.stats import averaged_cumulative_reward
 from amppi.checks import check_choice
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "TABLE2_LEGEND",
@@ -42,6 +44,21 @@ __all__ = [
 ]
 
 LEVEL = stats.DEFAULT_LEVEL
+
+
+def _figure(**options) -> Figure:
+    """A matplotlib ``Figure`` built without pyplot; matplotlib is imported here, when a
+    figure is first drawn, not with this module (it costs about a second)."""
+    from matplotlib.figure import Figure
+
+    return Figure(**options)
+
+
+def _colormaps():
+    """matplotlib's colormap registry (imported on first use, as :func:`_figure`)."""
+    import matplotlib
+
+    return matplotlib.colormaps
 
 
 def caption(
@@ -91,7 +108,7 @@ def line_styles(methods: Iterable[str]) -> dict[str, dict[str, object]]:
     methods = sorted(methods)
     base = {m: base_method(m, methods) for m in methods}
     bases = sorted(set(base.values()))
-    colormaps = matplotlib.colormaps
+    colormaps = _colormaps()
     palette = [*colormaps["tab10"].colors, *colormaps["tab20"].colors[1::2]]
     colour = {b: palette[i % len(palette)] for i, b in enumerate(bases)}
     return {
@@ -116,7 +133,7 @@ def draw_figure3(rows: list[dict], against: str = "iteration") -> Figure:
     curves = _curves(rows)
     systems = sorted(curves)
     batched = any(c.batch > 1 for cells in curves.values() for c in cells.values())
-    fig = Figure(figsize=(4.2 * len(systems) + 2.8, 4.4))
+    fig = _figure(figsize=(4.2 * len(systems) + 2.8, 4.4))
     axes = fig.subplots(1, len(systems), squeeze=False)
     for ax, system in zip(axes[0], systems, strict=True):
         styles = line_styles(curves[system])
@@ -223,8 +240,8 @@ def draw_history(rows: Sequence[dict], against: str = "iteration") -> Figure:
     """
     check_choice("against", against, stats.AGAINST)
     by_method = _by_method(rows)
-    palette = matplotlib.colormaps["tab10"].colors
-    fig = Figure(figsize=(3.8 * len(by_method) + 1.2, 4.0))
+    palette = _colormaps()["tab10"].colors
+    fig = _figure(figsize=(3.8 * len(by_method) + 1.2, 4.0))
     axes = fig.subplots(1, len(by_method), squeeze=False, sharey=True)[0]
     for ax, (method, seeds) in zip(axes, by_method.items(), strict=True):
         failed = 0
@@ -283,7 +300,7 @@ def draw_slice(
     styles = line_styles(by_method)
     cols = min(4, len(names))
     lines = -(-len(names) // cols)
-    fig = Figure(figsize=(3.3 * cols + 1.8, 3.1 * lines + 0.6))
+    fig = _figure(figsize=(3.3 * cols + 1.8, 3.1 * lines + 0.6))
     grid = fig.subplots(lines, cols, squeeze=False, sharey=True)
     axes = grid.ravel()
     for ax in axes[len(names) :]:
@@ -354,7 +371,7 @@ def draw_parallel(
     if not np.isfinite(every_g).any():
         raise ValueError("no finite g to colour by: every evaluation failed")
     norm = Normalize(float(np.nanmin(every_g)), float(np.nanmax(every_g)))
-    cmap = matplotlib.colormaps["viridis"]
+    cmap = _colormaps()["viridis"]
     ranges = []
     for name in names:
         if bounds is not None and name in bounds:
@@ -365,7 +382,7 @@ def draw_parallel(
         ranges.append((low, high))
     position = np.arange(len(names))
     width = max(3.5, 0.8 * len(names) + 1.0) * len(by_method) + 1.2
-    fig = Figure(figsize=(width, 4.2), layout="constrained")
+    fig = _figure(figsize=(width, 4.2), layout="constrained")
     axes = fig.subplots(1, len(by_method), squeeze=False, sharey=True)[0]
     for ax, (method, seeds) in zip(axes, by_method.items(), strict=True):
         cell = [r for seed_rows in seeds.values() for r in seed_rows]

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import mannwhitneyu, wilcoxon
 
 __all__ = [
     "DEFAULT_ALPHA",
@@ -70,6 +69,8 @@ def rank_test_p(
     if not (a.size and b.size):
         return float("nan")
     alternative = "two-sided" if two_sided else "greater" if higher_is_better else "less"
+    from scipy.stats import mannwhitneyu  # scipy.stats costs about a second: on first use
+
     return float(mannwhitneyu(a, b, alternative=alternative).pvalue)
 
 
@@ -101,6 +102,8 @@ def paired_test_p(
     if not np.any(diff != 0):
         return float("nan")
     alternative = "two-sided" if two_sided else "greater"
+    from scipy.stats import wilcoxon  # on first use, as mannwhitneyu
+
     return float(wilcoxon(diff, alternative=alternative).pvalue)
 
 
