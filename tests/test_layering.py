@@ -37,6 +37,7 @@ ROOMS = (
     "spaces",
     "distributions",
     "workarounds",  # XLA flags, LAPACK off the thread pool
+    "compile_cache",  # compiled programs kept on disk by what builds them
     "compile",  # lowered programs compiled side by side
     "checks",  # argument checks
     "defaults",  # defaults shared by several rooms

@@ -30,9 +30,11 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import importlib
 import shlex
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -45,7 +47,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from amppi import multi_device  # noqa: E402
+from amppi import compile_cache, multi_device  # noqa: E402
 from amppi.compile import compile_side_by_side  # noqa: E402
 from amppi.outer_loop import RunResult  # noqa: E402
 from amppi.outer_loop.builder import RunPlan, resolve_methods  # noqa: E402
@@ -117,6 +119,26 @@ def chunk_program(chunks, mesh, n: int):
     return jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
 
 
+#: What the closing report imports (about 1-2 s on 2 cores), imported by
+#: :func:`_import_in_background` while the groups run.
+REPORT_IMPORTS = ("scipy.stats", "matplotlib.figure", "matplotlib.backends.backend_agg")
+
+
+def _import_in_background(modules: Sequence[str]) -> threading.Thread:
+    """A started daemon thread that imports ``modules``, so that the report at the end
+    finds them loaded: the groups' programs run outside Python's lock meanwhile. An
+    import that fails there is left to fail where the report needs it."""
+
+    def load() -> None:
+        for name in modules:
+            with contextlib.suppress(Exception):
+                importlib.import_module(name)
+
+    thread = threading.Thread(target=load, name="report-imports", daemon=True)
+    thread.start()
+    return thread
+
+
 def _host(tree, count: int):
     """The first ``count`` batch entries of a (padded, sharded) pytree, on the host."""
     return jax.device_get(jax.tree.map(lambda leaf: leaf[:count], tree))
@@ -151,6 +173,7 @@ def _start(
     save: Callable,
     lengths: set[int],
     pretrain_g=None,
+    description: dict | None = None,
 ) -> tuple:
     """A fresh group: compile ``init`` and the chunk programs of ``lengths`` iterations
     side by side (:func:`amppi.compile.compile_side_by_side`; the chunks are lowered on
@@ -160,6 +183,9 @@ def _start(
     ``keys`` are the sharded (possibly padded) seed keys, of which ``count`` are real;
     ``pretrain_g`` ``(count, pretrain_size)``, the pre-collection's values
     (:mod:`amppi.study.pre_collection`), or ``None`` where no optimiser asks for one.
+    ``description`` (the code's fingerprint and the run's settings) names the programs
+    in :mod:`amppi.compile_cache`: where every one is stored there, nothing is traced
+    or compiled; where one is missing, all are compiled and stored. ``None``: not kept.
 
     Returns:
         ``(carry, host history, elapsed seconds per iteration, compiled chunk programs by
@@ -167,10 +193,21 @@ def _start(
     """
     args = (keys,) if pretrain_g is None else (keys, multi_device.shard_batch(pretrain_g, mesh))
     with progress.compiling():
-        init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(*args)
-        carry_shapes = init.out_info[0]
-        chunk_programs = {n: chunk_program(chunks, mesh, n).lower(carry_shapes) for n in lengths}
-        compiled = compile_side_by_side({"init": init, **chunk_programs})
+        where = None if description is None else compile_cache.folder()
+        program_keys = {
+            name: compile_cache.program_key("sweep", [description, name], args)
+            for name in ["init", *lengths]
+        }
+        compiled = {name: compile_cache.load(where, key) for name, key in program_keys.items()}
+        if any(program is None for program in compiled.values()):
+            init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(*args)
+            carry_shapes = init.out_info[0]
+            chunk_programs = {
+                n: chunk_program(chunks, mesh, n).lower(carry_shapes) for n in lengths
+            }
+            compiled = compile_cache.compile_and_store(
+                {"init": init, **chunk_programs}, program_keys, where
+            )
     progress.run_clock()
     carry, design = compiled.pop("init")(*args)
     history = _host(design, count)
@@ -269,8 +306,9 @@ def run_group(
                 )
             )
         lengths = set(chunk_sizes(config.iterations - chunks.design_size, config.chunk_iterations))
+        description = {"code": provenance.code_fingerprint(), "settings": record["settings"]}
         carry, history, elapsed, compiled = _start(
-            chunks, mesh, keys, len(seeds), progress, save, lengths, pretrain_g
+            chunks, mesh, keys, len(seeds), progress, save, lengths, pretrain_g, description
         )
         if chunks.pretrain_size:
             pretrain_path.unlink(missing_ok=True)  # the fitted states are in the checkpoint
@@ -399,6 +437,7 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
         on_stall=on_stall if config.executor == "local" else None,
         budget=budget if config.executor == "local" else None,
     )
+    _import_in_background(REPORT_IMPORTS)
     with recorded_process(config, out_dir, groups) as process:  # its entry in manifest.json
         for timing in executors.run(config.executor, work, groups, config.address, config.progress):
             process.timings.append(timing)

@@ -128,6 +128,7 @@ def test_rows_equal_the_per_iteration_callback_runs_and_progress_follows_chunks(
         patched.setattr(sweep, "Progress", recorded_progress)
         patched.setattr(sweep, "_chunked_run", lambda c, s, m: with_callback(c, s, m, made[-1]))
         patched.setattr(sweep, "chunk_sizes", old_chunks)
+        patched.setattr(sweep.compile_cache, "folder", lambda: None)  # compile the callback's
         run_sweep(SweepConfig(**TINY, chunk_iterations=3, out=str(before)))
 
     after = tmp_path / "after"
@@ -189,8 +190,7 @@ def test_a_rerun_reads_the_chunk_program_from_the_persistent_cache(tmp_path):
 
     cold = sweep_process("cold")
     assert any("advance" in name for name in cold["miss"]), cold
-    warm = sweep_process("warm")
-    assert any("advance" in name for name in warm["hit"]), warm
+    warm = sweep_process("warm")  # compiles nothing: amppi.compile_cache holds both programs
     assert not [name for name in warm["miss"] if "advance" in name or "init" in name], warm
     assert _rows(tmp_path / "warm") == _rows(tmp_path / "cold")
     assert np.isfinite([float(r["g"]) for r in _rows(tmp_path / "warm")]).all()
