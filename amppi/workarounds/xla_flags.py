@@ -24,6 +24,18 @@ call over its threads sets its rounding: one thread gives other bits). OpenBLAS 
 variable when it loads (SciPy's at JAX's first LAPACK call, or ``import scipy.linalg``),
 so it is set in the environment, unless it is set already.
 
+Fast compile, an opt-in (:data:`FAST_COMPILE`): with ``AMPPI_FAST_COMPILE=1`` in the
+environment before JAX starts, CPU runs also compile at LLVM optimisation level 1
+(:data:`FAST_COMPILE_FLAGS`, ``--xla_backend_optimization_level=1``; XLA's default is
+higher). On the project's 2-core CPU that about halved the compile of the README's
+default sweep (22-25 s cold instead of 42-47 s) and of the pendulum's g (1.8 s instead of
+3.5 s) and kept its run time (``benchmarks/fast_compile.py``, ``benchmarks/RESULTS.md``).
+But the numbers change: the last bits of a float differ, MPPI's closed loop amplifies
+them, and g differs by up to a few percent per evaluation, so it is not the default and a
+sweep records it in its settings (``--fast-compile``, :mod:`amppi.study.arguments`). It
+applies to CPU runs only: with a CUDA plugin installed nothing is added (GPU builds were
+not measured), and ``AMPPI_XLA_FLAGS=0`` leaves ``XLA_FLAGS`` alone with it too.
+
 ``import amppi`` applies them (:func:`configure_on_import`): XLA reads ``XLA_FLAGS``
 when JAX starts its backend (the first device query or computation), not when ``jax``
 is imported, so importing amppi after ``import jax`` still works. Where JAX has already
@@ -42,6 +54,8 @@ from importlib import metadata
 
 __all__ = [
     "CPU_FLAGS",
+    "FAST_COMPILE",
+    "FAST_COMPILE_FLAGS",
     "JAXLIB_0_10_CPU_FLAGS",
     "OPENBLAS_THREAD_TIMEOUT",
     "OPT_OUT",
@@ -50,6 +64,10 @@ __all__ = [
     "configure_on_import",
     "configure_openblas",
     "cpu_flags",
+    "enable_fast_compile",
+    "fast_compile",
+    "fast_compile_applies",
+    "missing_flags",
     "openblas_loaded",
 ]
 
@@ -61,6 +79,11 @@ JAXLIB_0_10_CPU_FLAGS = (
     "--xla_cpu_experimental_ynn_fusion_type="
 )
 
+#: Added on CPU runs where :data:`FAST_COMPILE` is ``1``: LLVM's optimisation level 1,
+#: about half the compile, the same run time, other rounding (the module docstring).
+FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=1"
+#: The environment variable that, set to ``1`` before JAX starts, turns fast compile on.
+FAST_COMPILE = "AMPPI_FAST_COMPILE"
 
 #: ``OPENBLAS_THREAD_TIMEOUT``: an idle OpenBLAS thread spins 2^N cycles before it sleeps;
 #: 4 is OpenBLAS's least (its default: 28). The module docstring says why.
@@ -80,13 +103,26 @@ def has_cuda_plugin() -> bool:
     )
 
 
+def fast_compile() -> bool:
+    """Whether fast compile is asked for: :data:`FAST_COMPILE` is ``1`` in the environment."""
+    return os.environ.get(FAST_COMPILE) == "1"
+
+
 def cpu_flags() -> str:
-    """The CPU flags for the installed jaxlib."""
+    """The CPU flags for the installed jaxlib, and :data:`FAST_COMPILE_FLAGS` where
+    :func:`fast_compile`."""
     try:
         jaxlib = metadata.version("jaxlib")
     except metadata.PackageNotFoundError:
         jaxlib = ""
-    return f"{CPU_FLAGS} {JAXLIB_0_10_CPU_FLAGS}" if jaxlib.startswith("0.10.") else CPU_FLAGS
+    flags = f"{CPU_FLAGS} {JAXLIB_0_10_CPU_FLAGS}" if jaxlib.startswith("0.10.") else CPU_FLAGS
+    return f"{flags} {FAST_COMPILE_FLAGS}" if fast_compile() else flags
+
+
+def missing_flags() -> list[str]:
+    """The flags of :func:`cpu_flags` that ``XLA_FLAGS`` does not hold yet, in order."""
+    present = set(os.environ.get("XLA_FLAGS", "").split())
+    return [flag for flag in cpu_flags().split() if flag not in present]
 
 
 def configure_openblas() -> None:
@@ -103,12 +139,54 @@ def openblas_loaded() -> bool:
 
 def configure() -> None:
     """Set ``OPENBLAS_THREAD_TIMEOUT`` (:func:`configure_openblas`) and add the CPU flags to
-    ``XLA_FLAGS`` unless a CUDA plugin is installed (call before jax and SciPy)."""
+    ``XLA_FLAGS`` unless a CUDA plugin is installed (call before jax and SciPy).
+
+    Each flag ``XLA_FLAGS`` lacks is appended, so a second call after :data:`FAST_COMPILE`
+    was set (before JAX starts) adds :data:`FAST_COMPILE_FLAGS` alone.
+    """
     configure_openblas()
-    flags = cpu_flags()
-    if has_cuda_plugin() or flags in os.environ.get("XLA_FLAGS", ""):
+    missing = missing_flags()
+    if has_cuda_plugin() or not missing:
         return
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip()
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {' '.join(missing)}".strip()
+
+
+def fast_compile_applies() -> bool:
+    """Whether fast compile can apply here: a CPU build (no CUDA plugin; GPU builds were not
+    measured) whose ``XLA_FLAGS`` amppi sets (no ``AMPPI_XLA_FLAGS=0``)."""
+    return not has_cuda_plugin() and os.environ.get(OPT_OUT) != "0"
+
+
+def enable_fast_compile() -> bool:
+    """Turn fast compile on for this process and the processes it starts: set
+    :data:`FAST_COMPILE` to ``1`` and add :data:`FAST_COMPILE_FLAGS` to ``XLA_FLAGS``
+    (:func:`configure`). Call it before JAX starts; ``import amppi`` may come first (it
+    sets the other flags, and this adds the one).
+
+    Returns:
+        Whether it applies (:func:`fast_compile_applies`); where it does not (a GPU build,
+        or ``AMPPI_XLA_FLAGS=0``) nothing is changed.
+
+    Raises:
+        RuntimeError: JAX has already started its backend here without the flag (XLA has
+            read ``XLA_FLAGS``); nothing is changed.
+    """
+    if not fast_compile_applies():
+        return False
+    before = os.environ.get(FAST_COMPILE)
+    os.environ[FAST_COMPILE] = "1"
+    if jax_started() and missing_flags():
+        if before is None:
+            del os.environ[FAST_COMPILE]
+        else:
+            os.environ[FAST_COMPILE] = before
+        raise RuntimeError(
+            "fast compile must be turned on before JAX starts its backend (XLA reads "
+            f"XLA_FLAGS then): set {FAST_COMPILE}=1 in the environment before the first "
+            "JAX computation, or start a new process"
+        )
+    configure()
+    return True
 
 
 def jax_started() -> bool:
@@ -139,7 +217,7 @@ def configure_on_import() -> None:
     if not jax_started():
         configure()
         return
-    if has_cuda_plugin() or cpu_flags() in os.environ.get("XLA_FLAGS", ""):
+    if has_cuda_plugin() or not missing_flags():
         return
     warnings.warn(
         "amppi was imported after JAX started its CPU backend, so its XLA flags "

@@ -147,3 +147,56 @@ def test_the_compilation_cache_goes_to_the_user_s_cache_folder(monkeypatch, tmp_
     assert xla_flags.compilation_cache_dir() == str(tmp_path / "home" / ".cache" / "amppi" / "jax")
     monkeypatch.setenv("JAX_CACHE_DIR", str(tmp_path / "mine"))
     assert xla_flags.compilation_cache_dir() == str(tmp_path / "mine")
+
+
+def test_fast_compile_adds_llvm_s_level_1_to_the_cpu_flags_once(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    monkeypatch.setenv(xla_flags.FAST_COMPILE, "0")  # restored after the test, unlike delenv
+    monkeypatch.setattr(xla_flags, "has_cuda_plugin", lambda: False)
+    xla_flags.configure()
+    default = os.environ["XLA_FLAGS"]
+    assert xla_flags.FAST_COMPILE_FLAGS not in default  # off unless asked for
+    monkeypatch.setenv(xla_flags.FAST_COMPILE, "1")
+    assert xla_flags.cpu_flags().endswith(f" {xla_flags.FAST_COMPILE_FLAGS}")
+    xla_flags.configure()  # after import amppi: the one flag is added, nothing twice
+    xla_flags.configure()
+    assert os.environ["XLA_FLAGS"] == f"{default} {xla_flags.FAST_COMPILE_FLAGS}"
+
+
+def test_fast_compile_is_for_cpu_runs_only_and_keeps_the_opt_out(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_autotune_level=0")
+    monkeypatch.setenv(xla_flags.FAST_COMPILE, "1")
+    monkeypatch.setattr(xla_flags, "has_cuda_plugin", lambda: True)
+    xla_flags.configure()
+    assert os.environ["XLA_FLAGS"] == "--xla_gpu_autotune_level=0"
+    assert not xla_flags.fast_compile_applies() and not xla_flags.enable_fast_compile()
+    monkeypatch.setattr(xla_flags, "has_cuda_plugin", lambda: False)
+    monkeypatch.setenv(xla_flags.OPT_OUT, "0")
+    assert not xla_flags.enable_fast_compile()
+    assert os.environ["XLA_FLAGS"] == "--xla_gpu_autotune_level=0"
+
+
+def test_fast_compile_asked_for_after_jax_started_is_refused_and_changes_nothing(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", xla_flags.cpu_flags())
+    monkeypatch.setenv(xla_flags.FAST_COMPILE, "0")  # restored after the test, unlike delenv
+    monkeypatch.setenv(xla_flags.OPT_OUT, "1")
+    monkeypatch.setattr(xla_flags, "has_cuda_plugin", lambda: False)
+    monkeypatch.setattr(xla_flags, "jax_started", lambda: True)
+    with pytest.raises(RuntimeError, match="before JAX starts its backend"):
+        xla_flags.enable_fast_compile()
+    assert os.environ[xla_flags.FAST_COMPILE] == "0"
+    assert xla_flags.FAST_COMPILE_FLAGS not in os.environ["XLA_FLAGS"]
+    monkeypatch.setattr(xla_flags, "jax_started", lambda: False)
+    assert xla_flags.enable_fast_compile() and xla_flags.fast_compile()
+    assert os.environ["XLA_FLAGS"].endswith(xla_flags.FAST_COMPILE_FLAGS)
+
+
+@pytest.mark.skipif(xla_flags.has_cuda_plugin(), reason="GPU builds take no CPU flags")
+def test_importing_amppi_after_jax_started_warns_once_with_fast_compile_too():
+    before = "import jax; jax.devices()"
+    fast = {xla_flags.FAST_COMPILE: "1"}
+    flags, warned = _python(REPORT.format(before=before), **fast).stdout.splitlines()
+    assert flags == "''" and warned == "1"
+    flags, warned = _python(REPORT.format(before="pass"), **fast).stdout.splitlines()
+    assert flags == repr(xla_flags.cpu_flags() + f" {xla_flags.FAST_COMPILE_FLAGS}")
+    assert warned == "0"
