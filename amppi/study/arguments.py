@@ -12,16 +12,23 @@ answer at once. The names and defaults ``--help`` shows are restated here
 ``tests/experiments/test_entry_points.py`` checks. Building the
 :class:`~amppi.study.config.SweepConfig` (which validates the rest, building every
 optimiser for every system) imports the library.
+
+``--fast-compile`` (or ``AMPPI_FAST_COMPILE=1`` in the environment) is resolved while the
+arguments are read, before JAX starts: ``import amppi`` has set the CPU's XLA flags by
+then, and :func:`amppi.workarounds.xla_flags.enable_fast_compile` adds LLVM's level 1 to
+them (and to the environment of the processes the sweep starts).
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import warnings
 from typing import TYPE_CHECKING
 
 from amppi.defaults import NUM_INITIAL
 from amppi.study.programs import program
+from amppi.workarounds import xla_flags
 
 if TYPE_CHECKING:
     from amppi.study.config import SweepConfig
@@ -83,6 +90,7 @@ DEFAULTS: dict[str, object] = {
     "num_initial": NUM_INITIAL,
     "initial_design": "uniform",
     "batch": 1,
+    "fast_compile": False,
 }
 
 
@@ -253,6 +261,20 @@ FLAGS: tuple[tuple[str, dict], ...] = (
         ),
     ),
     (
+        "--fast-compile",
+        dict(
+            action="store_true",
+            help="compile at LLVM's optimisation level 1 on the CPU (XLA's "
+            f"{xla_flags.FAST_COMPILE_FLAGS}): about half the compile, the same run time, "
+            "but other rounding, which MPPI's closed loop amplifies (g differs by up to a "
+            "few percent per evaluation), so the rows are not the default's: the run's "
+            "settings record the mode and a resume under the other mode is refused. CPU "
+            f"only (a GPU build ignores it), --executor local only. {xla_flags.FAST_COMPILE}"
+            "=1 in the environment does the same, here and for amppi.tune and "
+            "amppi.optim.minimize in Python (set it before JAX starts; docs/sweep.md)",
+        ),
+    ),
+    (
         "--address",
         dict(
             help="the Ray cluster for --executor ray: HOST:PORT, ray://HOST:10001, 'auto' (the "
@@ -295,18 +317,41 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _compile_mode(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Resolve ``args.fast_compile``: asked for by ``--fast-compile`` or
+    ``AMPPI_FAST_COMPILE=1``, it is turned on here (before JAX starts) where it applies,
+    and read as off, with a warning, where it does not (a GPU build, ``AMPPI_XLA_FLAGS=0``)."""
+    if not (args.fast_compile or xla_flags.fast_compile()):
+        return
+    try:
+        args.fast_compile = xla_flags.enable_fast_compile()
+    except RuntimeError as error:
+        parser.error(f"--fast-compile: {error}")
+    if not args.fast_compile:
+        warnings.warn(
+            "--fast-compile applies to CPU runs whose XLA flags amppi sets: with a CUDA "
+            f"plugin installed or {xla_flags.OPT_OUT}=0 it is ignored, and the run compiles "
+            "and records the default mode",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+
+
 def _read(argv: list[str] | None) -> tuple[argparse.ArgumentParser, argparse.Namespace]:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.methods == ("all",):
         args.methods = METHODS
+    _compile_mode(parser, args)
     return parser, args
 
 
 def check_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line as argparse reads it, without importing JAX: ``--help`` prints
     and exits 0; an unknown flag, a badly typed value or a choice not offered prints
-    usage and exits 2. The values are not validated further (:func:`parse_args` does)."""
+    usage and exits 2. The values are not validated further (:func:`parse_args` does).
+    Fast compile, if asked for, is turned on here (:func:`_compile_mode`): call it
+    before JAX starts."""
     return _read(argv)[1]
 
 

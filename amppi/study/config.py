@@ -70,6 +70,13 @@ def _check_run(config: SweepConfig) -> None:
             raise ValueError(f"--time-budget must be > 0 seconds, got {config.time_budget!r}")
         if config.executor != "local":
             raise ValueError("--time-budget applies to --executor local only")
+    if not isinstance(config.fast_compile, bool):
+        raise ValueError(f"--fast-compile must be a bool, got {config.fast_compile!r}")
+    if config.fast_compile and config.executor != "local":
+        raise ValueError(
+            "--fast-compile applies to --executor local only (a Ray worker sets its own "
+            "XLA flags when it starts)"
+        )
     if ".." in Path(config.out).parts:
         raise ValueError(f"--out must not contain '..' components, got {config.out!r}")
     if config.executor not in executors.NAMES:
@@ -148,6 +155,10 @@ class SweepConfig:
     num_initial: int = NUM_INITIAL
     initial_design: str = "uniform"
     batch: int = 1
+    #: Compiled at LLVM's level 1 (:mod:`amppi.workarounds.xla_flags`): other rounding, so
+    #: part of the settings record. It says what the process's XLA flags are (the command
+    #: line turns them on before JAX starts); it does not set them.
+    fast_compile: bool = False
 
     def __post_init__(self) -> None:
         for check in (_check_names, _check_sizes, _check_run, _check_system_options, _check_design):

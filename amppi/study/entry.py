@@ -1,6 +1,11 @@
 """``amppi-sweep`` / ``python -m experiments.sweep``: the sweep's command, with ``--help``
 and argparse's errors answered before JAX and the sweep's modules are imported
-(:func:`amppi.study.arguments.check_args`)."""
+(:func:`amppi.study.arguments.check_args`).
+
+The order matters for ``--fast-compile`` too: ``import amppi`` (with the arguments'
+module) sets the CPU's XLA flags, :func:`~amppi.study.arguments.check_args` adds LLVM's
+level 1 to them, and only then is the sweep, and with it JAX, imported; JAX reads
+``XLA_FLAGS`` when its backend starts (``tests/experiments/test_fast_compile.py``)."""
 
 from __future__ import annotations
 

@@ -92,9 +92,10 @@ def system_settings(config: SweepConfig, system: str) -> dict:
     Returns:
         ``{"num_samples": K, "horizon": T, "episode_length", "num_episodes": n_e,
         "iterations", "batch", "evaluations_per_cell", "initial_design": {"kind",
-        "num_initial", "iterations"}, "system_options"}``, and ``"physics"`` for a MuJoCo
-        system. ``initial_design.num_initial`` 0: each method draws its own (its
-        resolved ``num_initial``); ``iterations``: those the shared design takes.
+        "num_initial", "iterations"}, "system_options", "fast_compile"}`` (compiled at
+        LLVM's level 1, ``--fast-compile``), and ``"physics"`` for a MuJoCo system.
+        ``initial_design.num_initial`` 0: each method draws its own (its resolved
+        ``num_initial``); ``iterations``: those the shared design takes.
     """
     evaluation = config.eval_config().resolve(config.task(system))
     options = dict(config.system_options_for(system))
@@ -112,6 +113,7 @@ def system_settings(config: SweepConfig, system: str) -> dict:
             "iterations": config.design_size(),
         },
         "system_options": options,
+        "fast_compile": config.fast_compile,
     }
     if system in envs.MJX_SYSTEMS:
         record["physics"] = envs.physics(system, options.get("impl"))

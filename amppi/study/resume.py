@@ -23,6 +23,7 @@ from amppi.records import rows as result_rows
 from amppi.study import checkpoint
 from amppi.study.cell_groups import Group
 from amppi.study.config import SweepConfig
+from amppi.workarounds import xla_flags
 
 __all__ = [
     "cell_record",
@@ -49,7 +50,8 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
     (``"physics"``: ``"c"``, ``"jax"`` or ``"warp"``, :func:`amppi.envs.physics` of its
     ``impl`` option, so ``impl=None`` records what it resolved to here), the
     evaluation sizes in effect, the iterations, the candidates per iteration
-    (``--batch``), and each method's random stream and ``--set`` options
+    (``--batch``), each method's random stream and ``--set`` options, and whether XLA
+    compiled at LLVM's level 1 (``fast_compile``, ``--fast-compile``: other rounding)
     (:mod:`amppi.records.provenance` compares records on resume; a record from before a
     field existed is read with that field's old meaning, :func:`recorded_settings`).
     Chunking, progress, executors and the watchdog do not change a number and are
@@ -77,12 +79,13 @@ def settings(config: SweepConfig, system: str, methods: Sequence[str]) -> dict:
                 m: {"id": optim.NAMES.index(m), "options": config.method_options(m)}
                 for m in methods
             },
+            "fast_compile": config.fast_compile,
         }
     )
 
 
 # fields added to the settings record later, and the value every older record meant
-_BEFORE = {"batch": 1}
+_BEFORE = {"batch": 1, "fast_compile": False}
 
 
 def recorded_settings(record: dict, system: str) -> dict:
@@ -90,9 +93,9 @@ def recorded_settings(record: dict, system: str) -> dict:
     the value they had then.
 
     :data:`_BEFORE`: a record without ``batch`` was made with one candidate per
-    iteration. A MuJoCo system's record without ``physics`` ran on the physics its
-    ``impl`` system option names, and on ``"jax"`` (MJX) without one. An empty record
-    stays empty.
+    iteration, one without ``fast_compile`` at XLA's default optimisation level. A
+    MuJoCo system's record without ``physics`` ran on the physics its ``impl`` system
+    option names, and on ``"jax"`` (MJX) without one. An empty record stays empty.
     """
     if not record:
         return record
@@ -100,6 +103,21 @@ def recorded_settings(record: dict, system: str) -> dict:
     if system in envs.MJX_SYSTEMS:
         before["physics"] = (record.get("system_options") or {}).get("impl") or "jax"
     return {**before, **record}
+
+
+def _differences(recorded: dict, expected: dict) -> list[str]:
+    """:func:`amppi.records.provenance.differences`, a differing compile mode explained."""
+    found = provenance.differences(recorded, expected)
+    if recorded.get("fast_compile") != expected.get("fast_compile"):
+        made = "with" if recorded.get("fast_compile") else "without"
+        found = [
+            f"{line} (made {made} --fast-compile, which rounds otherwise: rerun {made} it, "
+            f"{xla_flags.FAST_COMPILE}=1 counting as with it)"
+            if line.startswith("fast_compile:")
+            else line
+            for line in found
+        ]
+    return found
 
 
 def cell_record(config: SweepConfig, system: str, method: str, seed: int) -> dict:
@@ -130,7 +148,7 @@ def check_finished_cells(config: SweepConfig, out_dir: Path) -> None:
                     continue
                 record = result_rows.read_settings(path)
                 recorded = recorded_settings(record.get("settings", {}), system)
-                found = provenance.differences(recorded, expected)
+                found = _differences(recorded, expected)
                 if found:
                     raise result_rows.ResultsError(
                         f"{path}: computed under other settings than this run's: "
@@ -187,7 +205,7 @@ def resume_from(config: SweepConfig, group: Group, out_dir: Path) -> dict | None
     shared = [m for m in methods if m in group.methods]
     recorded = recorded_settings(dict(manifest["settings"]), group.system)
     recorded["methods"] = {m: v for m, v in recorded["methods"].items() if m in shared}
-    found = provenance.differences(recorded, settings(config, group.system, shared))
+    found = _differences(recorded, settings(config, group.system, shared))
     if manifest["code"]["amppi_sha256"] != provenance.code_fingerprint():
         found.append(
             f"code: amppi sources {manifest['code']['amppi_sha256'][:12]} there, "
