@@ -44,7 +44,9 @@ from amppi.compile import compile_side_by_side
 
 __all__ = ["compile_and_store", "environment", "folder", "load", "program_key", "store"]
 
-#: The libraries whose code a program traces: their versions are part of every key.
+#: The libraries whose code a program traces, or whose files it is built from (the MJX
+#: systems' models are gymnasium's and gymnasium-robotics' XML): their versions are part
+#: of every key.
 LIBRARIES = (
     "jax",
     "jaxlib",
@@ -58,6 +60,8 @@ LIBRARIES = (
     "mujoco",
     "mujoco-mjx",
     "warp-lang",
+    "gymnasium",
+    "gymnasium-robotics",
 )
 #: JAX settings that cannot change a compiled program (caching, logging, dumps).
 _NOT_IN_PROGRAM = ("cache", "log", "explain", "dump", "pprint", "traceback")
@@ -231,30 +235,39 @@ def _on_event(event: str, **_: Any) -> None:
         _served.hit = True
 
 
-class _CacheKeys(logging.Handler):
-    """Keeps the persistent-cache key of a hit from JAX's log, in the compiling thread."""
+class _CacheKeys(logging.Filter):
+    """Keeps the persistent-cache key of a hit from JAX's compiler log, in the compiling
+    thread, and lets through only the records the logger would have passed without it
+    (at or above ``level``): the DEBUG record it reads reaches no handler."""
 
-    def emit(self, record: logging.LogRecord) -> None:
+    def __init__(self, level: int):
+        super().__init__()
+        self.level = level
+
+    def filter(self, record: logging.LogRecord) -> bool:
         if str(record.msg).startswith(_HIT) and len(record.args or ()) == 2:
             _served.cache_key = record.args[1]
+        return record.levelno >= self.level
 
 
 jax.monitoring.register_event_listener(_on_event)
 _COMPILER_LOG = logging.getLogger("jax._src.compiler")
-_COMPILER_LOG.addHandler(_CacheKeys(logging.DEBUG))
 
 
 @contextlib.contextmanager
 def _hit_keys_logged():
-    """JAX's compiler logs its persistent-cache hits (at DEBUG, which no handler of
-    JAX's prints) while inside, so that :class:`_CacheKeys` sees their keys."""
-    level = _COMPILER_LOG.level
-    if _COMPILER_LOG.getEffectiveLevel() > logging.DEBUG:
-        _COMPILER_LOG.setLevel(logging.DEBUG)
+    """While inside, JAX's compiler logs its persistent-cache hits (at DEBUG) to
+    :class:`_CacheKeys`, which reads their keys and drops every record the logger would
+    not have passed before, so no handler sees more than it did."""
+    level, effective = _COMPILER_LOG.level, _COMPILER_LOG.getEffectiveLevel()
+    keys = _CacheKeys(effective)
+    _COMPILER_LOG.addFilter(keys)
+    _COMPILER_LOG.setLevel(logging.DEBUG)
     try:
         yield
     finally:
         _COMPILER_LOG.setLevel(level)
+        _COMPILER_LOG.removeFilter(keys)
 
 
 class _Tracked:

@@ -3,6 +3,7 @@ compiled one, a stale or corrupt entry is a miss, and a program with a host call
 never stored."""
 
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -151,6 +152,28 @@ STORED_SWEEP = textwrap.dedent(
     print(json.dumps(seen))
     """
 )
+
+
+def test_reading_the_cache_s_keys_shows_no_handler_a_record_it_would_not_have_seen():
+    seen = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            seen.append(record)
+
+    root = logging.getLogger()
+    handler = Keep()  # level NOTSET: it prints what loggers pass it
+    root.addHandler(handler)
+    log = logging.getLogger("jax._src.compiler")
+    try:
+        with compile_cache._hit_keys_logged():
+            log.debug(compile_cache._HIT + "%s with key %s", "jit(f)", "the-key")
+            log.warning("a warning still reaches the handlers")
+        assert compile_cache._served.cache_key == "the-key"
+        assert [r.getMessage() for r in seen] == ["a warning still reaches the handlers"]
+        assert log.level == logging.NOTSET and not log.filters
+    finally:
+        root.removeHandler(handler)
 
 
 # Two sweep processes, the first compiled cold (about 15-30 s on the loaded 2 cores)
