@@ -27,14 +27,14 @@ so it is set in the environment, unless it is set already.
 Fast compile, an opt-in (:data:`FAST_COMPILE`): with ``AMPPI_FAST_COMPILE=1`` in the
 environment before JAX starts, CPU runs also compile at LLVM optimisation level 1
 (:data:`FAST_COMPILE_FLAGS`, ``--xla_backend_optimization_level=1``; XLA's default is
-higher). On the project's 2-core CPU that about halved the compile of the README's
-default sweep (22-25 s cold instead of 42-47 s) and of the pendulum's g (1.8 s instead of
-3.5 s) and kept its run time (``benchmarks/fast_compile.py``, ``benchmarks/RESULTS.md``).
-But the numbers change: the last bits of a float differ, MPPI's closed loop amplifies
-them, and g differs by up to a few percent per evaluation, so it is not the default and a
-sweep records it in its settings (``--fast-compile``, :mod:`amppi.study.arguments`). It
-applies to CPU runs only: with a CUDA plugin installed nothing is added (GPU builds were
-not measured), and ``AMPPI_XLA_FLAGS=0`` leaves ``XLA_FLAGS`` alone with it too.
+higher). On the project's 2-core CPU that cut the compile of the README's default sweep
+to 0.37-0.48 of the default's (its wall 15-18 s cold instead of 32-33 s) and kept its run
+time (``benchmarks/fast_compile.py``, ``benchmarks/RESULTS.md``). But the numbers change:
+the last bits of a float differ, MPPI's closed loop amplifies them, and g differed by up
+to 2 % per evaluation (31 of the 40 rows), so it is not the default and a sweep records
+it in its settings (``--fast-compile``, :mod:`amppi.study.arguments`). It applies to CPU
+runs only: with a CUDA plugin installed nothing is added (GPU builds were not measured),
+and ``AMPPI_XLA_FLAGS=0`` leaves ``XLA_FLAGS`` alone with it too.
 
 ``import amppi`` applies them (:func:`configure_on_import`): XLA reads ``XLA_FLAGS``
 when JAX starts its backend (the first device query or computation), not when ``jax``
