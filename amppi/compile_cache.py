@@ -33,7 +33,7 @@ import logging
 import os
 import pickle
 import threading
-from collections.abc import Hashable, Mapping
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +42,15 @@ from jax.experimental import serialize_executable
 
 from amppi.compile import compile_side_by_side
 
-__all__ = ["compile_and_store", "environment", "folder", "load", "program_key", "store"]
+__all__ = [
+    "compile_and_store",
+    "environment",
+    "folder",
+    "load",
+    "load_or_compile",
+    "program_key",
+    "store",
+]
 
 #: The libraries whose code a program traces, or whose files it is built from (the MJX
 #: systems' models are gymnasium's and gymnasium-robotics' XML): their versions are part
@@ -295,3 +303,29 @@ def compile_and_store(
         if cache_key != "" and _without_effects(lowered[name]):
             store(where, keys[name], compiled, cache_key)
     return {name: compiled for name, (compiled, _) in results.items()}
+
+
+def load_or_compile(
+    lower: Callable[[], Mapping[Hashable, Any]],
+    name: str,
+    description: Any,
+    programs: Sequence[Hashable],
+    args: Any = (),
+) -> dict[Hashable, Any]:
+    """``{program: compiled}`` for ``programs``, read from :func:`folder` where every one
+    of them is stored there; else ``lower()`` (``{program: Lowered}``) compiled side by
+    side and stored (:func:`compile_and_store`).
+
+    Args:
+        lower: traces and lowers every program, called only on a miss.
+        name, description: what builds them (:func:`program_key`); ``description``
+            ``None``: nothing is read or stored.
+        programs: the programs' names.
+        args: the arguments (or their shapes) of the first program's call, in each key.
+    """
+    where = None if description is None else folder()
+    keys = {p: program_key(name, [description, p], args) for p in programs}
+    loaded = {p: load(where, key) for p, key in keys.items()}
+    if all(program is not None for program in loaded.values()):
+        return loaded
+    return compile_and_store(lower(), keys, where)

@@ -17,9 +17,12 @@ method rerun in another folder (e.g. GP-BO under the paper's protocol) replaces 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
+import importlib
 import json
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -40,6 +43,24 @@ __all__ = [
 
 #: The files :func:`write_outputs` writes.
 OUTPUTS = ("figure3.png", "table2.md", "stats.md")
+#: What drawing the figure and testing the claims import (about 1-2 s on 2 cores), which
+#: :func:`import_in_background` loads while a sweep's groups run.
+REPORT_IMPORTS = ("scipy.stats", "matplotlib.figure", "matplotlib.backends.backend_agg")
+
+
+def import_in_background(modules: Sequence[str] = REPORT_IMPORTS) -> threading.Thread:
+    """A started daemon thread that imports ``modules``, so that :func:`write_outputs`
+    finds them loaded: a sweep's programs run outside Python's lock meanwhile. An import
+    that fails there is left to fail where the report needs it."""
+
+    def load() -> None:
+        for name in modules:
+            with contextlib.suppress(Exception):
+                importlib.import_module(name)
+
+    thread = threading.Thread(target=load, name="report-imports", daemon=True)
+    thread.start()
+    return thread
 
 
 def source(path: Path, rows: int, without: Sequence[str] = ()) -> str:

@@ -30,11 +30,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
-import importlib
 import shlex
 import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -119,26 +117,6 @@ def chunk_program(chunks, mesh, n: int):
     return jax.jit(multi_device.sharded_vmap(functools.partial(chunks.advance, n=n), mesh))
 
 
-#: What the closing report imports (about 1-2 s on 2 cores), imported by
-#: :func:`_import_in_background` while the groups run.
-REPORT_IMPORTS = ("scipy.stats", "matplotlib.figure", "matplotlib.backends.backend_agg")
-
-
-def _import_in_background(modules: Sequence[str]) -> threading.Thread:
-    """A started daemon thread that imports ``modules``, so that the report at the end
-    finds them loaded: the groups' programs run outside Python's lock meanwhile. An
-    import that fails there is left to fail where the report needs it."""
-
-    def load() -> None:
-        for name in modules:
-            with contextlib.suppress(Exception):
-                importlib.import_module(name)
-
-    thread = threading.Thread(target=load, name="report-imports", daemon=True)
-    thread.start()
-    return thread
-
-
 def _host(tree, count: int):
     """The first ``count`` batch entries of a (padded, sharded) pytree, on the host."""
     return jax.device_get(jax.tree.map(lambda leaf: leaf[:count], tree))
@@ -193,21 +171,17 @@ def _start(
     """
     args = (keys,) if pretrain_g is None else (keys, multi_device.shard_batch(pretrain_g, mesh))
     with progress.compiling():
-        where = None if description is None else compile_cache.folder()
-        program_keys = {
-            name: compile_cache.program_key("sweep", [description, name], args)
-            for name in ["init", *lengths]
-        }
-        compiled = {name: compile_cache.load(where, key) for name, key in program_keys.items()}
-        if any(program is None for program in compiled.values()):
+
+        def lower() -> dict:
             init = jax.jit(multi_device.sharded_vmap(chunks.init, mesh)).lower(*args)
             carry_shapes = init.out_info[0]
-            chunk_programs = {
+            return {"init": init} | {
                 n: chunk_program(chunks, mesh, n).lower(carry_shapes) for n in lengths
             }
-            compiled = compile_cache.compile_and_store(
-                {"init": init, **chunk_programs}, program_keys, where
-            )
+
+        compiled = compile_cache.load_or_compile(
+            lower, "sweep", description, ["init", *lengths], args
+        )
     progress.run_clock()
     carry, design = compiled.pop("init")(*args)
     history = _host(design, count)
@@ -437,7 +411,7 @@ def _run_held(config: SweepConfig, out_dir: Path, on_stall, stop) -> list[dict]:
         on_stall=on_stall if config.executor == "local" else None,
         budget=budget if config.executor == "local" else None,
     )
-    _import_in_background(REPORT_IMPORTS)
+    report.import_in_background()
     with recorded_process(config, out_dir, groups) as process:  # its entry in manifest.json
         for timing in executors.run(config.executor, work, groups, config.address, config.progress):
             process.timings.append(timing)
