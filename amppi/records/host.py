@@ -4,10 +4,16 @@ One description for the sweep's manifests and cell records (:func:`description`,
 :func:`versions`, :func:`git_revision`) and for the benchmarks' one-line headers
 (:func:`line`, as ``benchmarks.common.machine``). JAX is imported inside the functions,
 not at module load, so that a script sets its XLA flags before JAX starts.
+
+The libraries' versions and the checkout's revision are read once per process, at the
+first call: a record describes the code that ran, which the process loaded when it
+started, not an environment or checkout changed while it runs (and a sweep that records
+every cell then asks git once, not twice a cell).
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import subprocess
@@ -72,15 +78,18 @@ def line(*extra: str) -> str:
     return "; ".join(parts)
 
 
+@functools.cache
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def versions(names: tuple[str, ...] = VERSIONED) -> dict[str, str | None]:
-    """The installed version of each distribution in ``names`` (``None`` where absent)."""
-    found = {}
-    for name in names:
-        try:
-            found[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            found[name] = None
-    return found
+    """The installed version of each distribution in ``names`` (``None`` where absent),
+    each read once per process (the libraries this process imported)."""
+    return {name: _version(name) for name in names}
 
 
 def _git(*args: str) -> str | None:
@@ -97,7 +106,21 @@ def _git(*args: str) -> str | None:
         return None
 
 
-def git_revision() -> dict:
-    """HEAD, and whether tracked files differ from it (a copied tree can carry a stale .git)."""
+@functools.cache
+def _revision() -> tuple[str | None, bool | None]:
     status = _git("status", "--porcelain", "--untracked-files=no")
-    return {"commit": _git("rev-parse", "HEAD"), "dirty": None if status is None else bool(status)}
+    return _git("rev-parse", "HEAD"), None if status is None else bool(status)
+
+
+def git_revision() -> dict:
+    """HEAD, and whether tracked files differ from it (a copied tree can carry a stale .git).
+
+    Read once per process, at the first call: the checkout this process's code was loaded
+    from, not a commit or an edit made while it runs.
+
+    Returns:
+        ``{"commit": HEAD's hex name, "dirty": bool}``, each ``None`` where git, or the
+        checkout, is absent.
+    """
+    commit, dirty = _revision()
+    return {"commit": commit, "dirty": dirty}

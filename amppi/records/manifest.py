@@ -7,11 +7,14 @@ settings, options and processes, :mod:`amppi.study.manifest`) and for
 The code that ran is the SHA-256 of the ``amppi`` sources this process imported
 (:func:`amppi.records.provenance.code_fingerprint`); :func:`code_that_ran` adds the
 checkout's HEAD and whether HEAD's sources are that code (:func:`checkout_record`), so
-that a dirty or stale checkout is told apart from the code that made the numbers.
+that a dirty or stale checkout is told apart from the code that made the numbers. Both
+are read once per process, at the first call: the code that ran is what the process
+loaded when it started, so an edit or a commit made while it runs does not change them.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -100,12 +103,18 @@ def head_sources(package: Path) -> list[tuple[str, bytes]] | None:
     return None if contents is None else list(zip(names, contents, strict=True))
 
 
-def checkout_record(package: Path, fingerprint: str) -> dict | None:
+def checkout_record(
+    package: Path, fingerprint: str, revision: Mapping[str, Any] | None = None
+) -> dict | None:
     """The git checkout holding ``package``, and whether its HEAD is the code that ran.
+
+    Reads the checkout now, at every call (:func:`code_that_ran` keeps this process's).
 
     Args:
         package: the folder of the sources that ran.
         fingerprint: their SHA-256 (:func:`sources_digest` of the files on disk).
+        revision: the same checkout's ``{"commit", "dirty"}`` where already read
+            (:func:`amppi.records.host.git_revision`); ``None``: read here.
 
     Returns:
         ``None`` when ``package`` is in no git checkout (nothing is guessed), else
@@ -114,33 +123,53 @@ def checkout_record(package: Path, fingerprint: str) -> dict | None:
         ``fingerprint``}``; ``head_is_code`` is false for a dirty or stale checkout whose
         sources differ from HEAD's (untracked ``.py`` files included).
     """
-    commit = _git(package, "rev-parse", "HEAD")
-    if commit is None:
+    if revision is None:
+        commit = _git(package, "rev-parse", "HEAD")
+        if commit is None:
+            return None
+        status = _git(package, "status", "--porcelain", "--untracked-files=no")
+        revision = {
+            "commit": commit.decode().strip(),
+            "dirty": None if status is None else bool(status.strip()),
+        }
+    elif revision["commit"] is None:
         return None
-    status = _git(package, "status", "--porcelain", "--untracked-files=no")
     committed = head_sources(package)
     head_sha = None if committed is None else sources_digest(committed)
     return {
-        "commit": commit.decode().strip(),
-        "dirty": None if status is None else bool(status.strip()),
+        "commit": revision["commit"],
+        "dirty": revision["dirty"],
         "head_amppi_sha256": head_sha,
         "head_is_code": None if head_sha is None else head_sha == fingerprint,
     }
 
 
+@functools.cache
+def _checkout_that_ran() -> dict | None:
+    package = Path(amppi.__file__).resolve().parent
+    return checkout_record(package, provenance.code_fingerprint(), host.git_revision())
+
+
 def code_that_ran() -> dict:
     """This process's code: ``{"amppi_sha256", "git"}``, ``git`` :func:`checkout_record`
-    of the imported ``amppi`` package (``None`` outside a git checkout)."""
-    fingerprint = provenance.code_fingerprint()
-    package = Path(amppi.__file__).resolve().parent
-    return {"amppi_sha256": fingerprint, "git": checkout_record(package, fingerprint)}
+    of the imported ``amppi`` package (``None`` outside a git checkout).
+
+    Read once per process, at the first call, with :func:`amppi.records.host.git_revision`
+    (the same reading of HEAD): the code that ran was loaded when the process started,
+    so its record does not follow an edit or a commit made since.
+    """
+    checkout = _checkout_that_ran()
+    return {
+        "amppi_sha256": provenance.code_fingerprint(),
+        "git": None if checkout is None else dict(checkout),
+    }
 
 
 def run_manifest(config: Mapping[str, Any], timings: Mapping[str, Any]) -> dict:
     """What a results folder's ``manifest.json`` holds: the run's ``config`` and
     ``timings``, the library versions, the devices, ``git_revision`` (the checkout's
-    HEAD when written, :func:`amppi.records.host.git_revision`), ``code`` (the code
-    that ran, :func:`code_that_ran`) and ``XLA_FLAGS``.
+    HEAD as this process read it, :func:`amppi.records.host.git_revision`), ``code``
+    (the code that ran, :func:`code_that_ran`) and ``XLA_FLAGS``.
     """
     return {
         "config": dict(config),

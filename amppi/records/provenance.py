@@ -72,7 +72,8 @@ def code_fingerprint() -> str:
 
 
 def code_record() -> dict:
-    """The amppi sources' fingerprint and the checkout's git revision."""
+    """The amppi sources' fingerprint and the checkout's git revision, each read once per
+    process (:func:`amppi.records.host.git_revision`)."""
     return {"amppi_sha256": code_fingerprint(), "git": host.git_revision()}
 
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import amppi
-from amppi.records import provenance
-from amppi.records.manifest import checkout_record, sources_digest
+from amppi.records import host, provenance
+from amppi.records.manifest import checkout_record, code_that_ran, sources_digest
 from amppi.study import checkpoint
 from amppi.study import manifest as sweep_manifest
 from amppi.study.cell_groups import Group
@@ -49,6 +49,25 @@ def test_checkout_record_says_whether_head_is_the_code_that_ran(tmp_path):
     dirty = checkout_record(package, edited)
     assert (dirty["dirty"], dirty["head_is_code"]) == (True, False)
     assert dirty["head_amppi_sha256"] == clean["head_amppi_sha256"] != edited
+    given = {"commit": dirty["commit"], "dirty": True}  # HEAD already read: git asked less
+    assert checkout_record(package, edited, given) == dirty
+    assert checkout_record(package, edited, {"commit": None, "dirty": None}) is None
+
+
+def test_the_code_that_ran_is_read_once_per_process(monkeypatch):
+    first, revision, found = code_that_ran(), host.git_revision(), host.versions()
+    if first["git"] is not None:  # one reading of HEAD for both records
+        assert revision == {k: first["git"][k] for k in ("commit", "dirty")}
+
+    def fail(*args, **kwargs):
+        raise AssertionError("read again")
+
+    monkeypatch.setattr(subprocess, "run", fail)
+    monkeypatch.setattr(host.metadata, "version", fail)
+    again = code_that_ran()
+    assert again == first and host.git_revision() == revision and host.versions() == found
+    again["amppi_sha256"] = again["git"] = None  # each call's record is the caller's own
+    assert code_that_ran() == first
 
 
 def test_settings_are_resolved_and_methods_say_how_gp_bo_fits():
