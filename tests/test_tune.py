@@ -20,7 +20,10 @@ def _in_range(value: float, bounds: tuple[float, float]) -> bool:
     return bounds[0] - 1e-5 <= value <= bounds[1] + 1e-5
 
 
-def test_pendulum_best_in_ranges_controller_steps_and_new_ranges_do_not_recompile():
+def test_pendulum_best_in_ranges_controller_steps_and_new_ranges_do_not_recompile(monkeypatch):
+    from amppi import compile_cache
+
+    monkeypatch.setattr(compile_cache, "folder", lambda: None)  # traced here, not loaded
     traced = []  # the functions JAX traces (then lowers and compiles, or loads from cache)
     listening = [True]
 

@@ -11,6 +11,14 @@ Nothing recompiles when only the search ranges or the true theta change: they ar
 pytree passed as an argument), and the compiled executables are cached per static part
 (the env's functions, action bounds, sizes, methods and options). A user's ``Env`` is
 cached by its functions' identity.
+
+Across processes: no program of a default call holds a host callback (progress is fed
+from Python after each chunk, as in the sweep), so JAX's persistent compilation cache
+keeps them; and where all the programs trace is amppi's (a system by name, registry
+methods: :mod:`amppi.tuning.stored`), the compiled executables are kept on disk by
+:mod:`amppi.compile_cache`, so that a rerun of the same call in a new process neither
+traces nor compiles them. A user's ``Env`` or ``Task`` object (code outside amppi, which
+no key covers) is never stored or loaded: its programs are compiled in every process.
 """
 
 from __future__ import annotations
@@ -28,13 +36,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from amppi import compile_cache
 from amppi.checks import check_int
 from amppi.compile import compile_side_by_side
 from amppi.envs.base import Env, Task
 from amppi.outer_loop import ChunkedRun, EvalConfig, RunResult, checkpoint
 from amppi.outer_loop.builder import RunPlan
 from amppi.records import lock, provenance
-from amppi.tuning import storage
+from amppi.tuning import storage, stored
 from amppi.tuning.common import Method, failure_warning, make_plan, make_result, seeds_tuple
 from amppi.tuning.progress import Progress, run_label
 from amppi.tuning.result import TuneResult
@@ -51,8 +60,9 @@ class _RunSpec:
     plan: RunPlan
     config: EvalConfig
     # Progress from inside the scan, per iteration (a host callback, which keeps the
-    # program out of JAX's persistent compilation cache); False: per chunk, from here.
-    per_iteration: bool = True
+    # program out of JAX's persistent compilation cache and amppi.compile_cache; an
+    # opt-in, progress="iteration"); False: per chunk, from Python.
+    per_iteration: bool = False
 
 
 class _Compiled:
@@ -95,30 +105,70 @@ class _Compiled:
         """``init`` or ``advance(·, n)`` lowered at the shapes of ``args``."""
         return self.init.lower(*args) if name == "init" else self.advance.lower(*args, n=n)
 
-    def start_programs(self, values: _Values, keys: Array, lengths: set[int]) -> tuple:
+    def start_programs(
+        self, values: _Values, keys: Array, lengths: set[int], description: dict | None = None
+    ) -> tuple:
         """``(init, {n: advance(·, n)})`` compiled for a fresh run, side by side: the chunks
         lowered on ``init``'s output shapes (kept, so that a second run of these shapes
-        lowers nothing)."""
-        request = ("init", None, (values, keys))
-        key, lowered = self._key(*request), {}
-        if key not in self.carry_shapes:
-            lowered["init"] = self.lower(*request)
-            self.carry_shapes[key] = lowered["init"].out_info[0]
-        wanted = {n: ("advance", n, (values, self.carry_shapes[key])) for n in lengths}
-        programs = self.executables_for({"init": request, **wanted}, lowered)
-        return programs.pop("init"), programs
+        lowers nothing).
 
-    def executables_for(self, wanted: dict[Any, tuple], lowered: dict | None = None) -> dict:
+        ``description`` (:func:`amppi.tuning.stored.description`) names the programs in
+        :mod:`amppi.compile_cache`: where every one is stored there, they are loaded and
+        nothing is traced or compiled; else all are compiled and stored. ``None``: not
+        kept (a user's code, a host callback).
+        """
+        request = ("init", None, (values, keys))
+        key = self._key(*request)
+        if key in self.carry_shapes:  # made in this process
+            wanted = {n: ("advance", n, (values, self.carry_shapes[key])) for n in lengths}
+            programs = self.executables_for({"init": request, **wanted}, description)
+            return programs.pop("init"), programs
+
+        def lower() -> dict:
+            init = self.lower(*request)
+            shapes = init.out_info[0]
+            return {"init": init} | {n: self.lower("advance", n, (values, shapes)) for n in lengths}
+
+        names = ["init", *sorted(lengths)]
+        if description is None:
+            programs = compile_side_by_side(lower())
+        else:
+            programs = compile_cache.load_or_compile(
+                lower, "tune", description, names, (values, keys)
+            )
+        self.carry_shapes[key] = shapes = programs["init"].out_info[0]
+        self.executables[key] = programs.pop("init")
+        for n, program in programs.items():
+            self.executables[self._key("advance", n, (values, shapes))] = program
+        return self.executables[key], programs
+
+    def executables_for(self, wanted: dict[Any, tuple], description: dict | None = None) -> dict:
         """``{label: compiled}`` for ``wanted`` ``{label: (name, n, args)}``: ``init`` or
         ``advance(·, n)`` at those argument shapes (arrays or ``jax.ShapeDtypeStruct``),
-        cached; the missing ones lowered (or taken from ``lowered`` ``{label: Lowered}``)
-        and compiled side by side (:func:`amppi.compile.compile_side_by_side`)."""
+        cached; the missing ones lowered and compiled side by side
+        (:func:`amppi.compile.compile_side_by_side`), or, with a ``description``, read
+        from :mod:`amppi.compile_cache` where every one is stored there (and stored
+        where not). The stored programs' keys hold their labels and the first request's
+        arguments' shapes."""
         keys = {label: self._key(*request) for label, request in wanted.items()}
-        given, lowered = lowered or {}, {}
-        for label, request in wanted.items():
-            if keys[label] not in self.executables and keys[label] not in lowered:
-                lowered[keys[label]] = given.get(label) or self.lower(*request)
-        self.executables |= compile_side_by_side(lowered)
+        missing = {
+            label: request
+            for label, request in wanted.items()
+            if keys[label] not in self.executables
+        }
+        if missing:
+
+            def lower() -> dict:
+                return {label: self.lower(*request) for label, request in missing.items()}
+
+            if description is None:
+                found = compile_side_by_side(lower())
+            else:
+                args = next(iter(missing.values()))[2]
+                found = compile_cache.load_or_compile(
+                    lower, "tune", description, list(missing), args
+                )
+            self.executables |= {keys[label]: program for label, program in found.items()}
         return {label: self.executables[key] for label, key in keys.items()}
 
 
@@ -142,7 +192,7 @@ def tune(
     initial_design: str = "uniform",
     chunk_iterations: int | None = None,
     batch: int = 1,
-    progress: bool = True,
+    progress: bool | str = True,
     out: str | Path | None = None,
     callback: Callable[[int, np.ndarray], None] | None = None,
     **task_fields: Any,
@@ -189,10 +239,16 @@ def tune(
             row per evaluation (:attr:`TuneResult.iteration` gives each row's
             iteration). ``1``: Algorithm 3, one candidate per iteration.
         progress: report on stderr (:class:`~amppi.tuning.progress.Progress`): a line
-            while compiling, a bar of iterations with the best g, one final line.
-            ``False`` also leaves the host callback that reports each iteration out of
-            the compiled programs, so that JAX's persistent compilation cache (which
-            keeps no program with a host callback) can serve them to a later process.
+            while compiling, a bar of iterations with the best g, one final line. The
+            bar is fed from Python after the initial design and after each chunk, so it
+            moves once a chunk (``chunk_iterations`` sets how often) and no compiled
+            program holds a host callback: JAX's persistent compilation cache keeps them
+            and, for a system by name, :mod:`amppi.compile_cache` too, so that the same
+            call in a new process neither traces nor compiles them. ``False``: quiet.
+            ``"iteration"`` (an opt-in): a bar that moves every iteration, reported from
+            inside the compiled scan by a host callback; such programs are compiled in
+            every process (neither cache can keep them). The history is the same in
+            all three.
         out: a folder for a run that continues: after the initial design and after
             every chunk the run's carry and history are written to
             ``out/checkpoint.npz`` (atomically, the sweep's format,
@@ -266,9 +322,13 @@ def tune(
         check_int(field, value, 1, optional=True)
     config = EvalConfig(**sizes).resolve(task)
     check_int("chunk_iterations", chunk_iterations, 1, optional=True)
+    if progress not in (True, False, "iteration"):
+        raise ValueError(f'progress must be True, False or "iteration", got {progress!r}')
     plan = make_plan(task, methods, options, iterations, num_initial, initial_design, batch)
-    spec = _RunSpec(task=_static_part(task), plan=plan, config=config, per_iteration=bool(progress))
+    per_iteration = progress == "iteration"
+    spec = _RunSpec(task=_static_part(task), plan=plan, config=config, per_iteration=per_iteration)
     compiled = _compiled(spec)
+    description = stored.description(system, task_fields, spec)
     values = _values(task)
     keys = jnp.stack([jax.random.key(s) for s in seed_list])
     folder = None if out is None else storage.run_folder(out)
@@ -277,12 +337,18 @@ def tune(
     label = "tune " + run_label(task.name, len(plan.methods), len(seed_list), batch)
     per_evaluation = config.num_samples * config.num_episodes * config.episode_length
     compiled.progress = progress = Progress(
-        iterations, label, progress, methods=plan.names, rollouts_per_evaluation=per_evaluation
+        iterations,
+        label,
+        bool(progress),
+        methods=plan.names,
+        rollouts_per_evaluation=per_evaluation,
     )
     held = contextlib.nullcontext() if folder is None else lock.hold(folder)
     try:
         with held:
-            carry, parts = _run(compiled, values, keys, folder, record, chunk_iterations, callback)
+            carry, parts = _run(
+                compiled, values, keys, folder, record, chunk_iterations, callback, description
+            )
     finally:
         progress.close()
         compiled.progress = None
@@ -310,10 +376,11 @@ def _chunk_sizes(remaining: int, chunk_iterations: int | None) -> list[int]:
     return [step] * (remaining // step) + ([remaining % step] if remaining % step else [])
 
 
-def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
+def _run(compiled, values, keys, folder, record, chunk_iterations, callback, description):
     """The run from its start or ``folder``'s checkpoint: ``(carry, parts)``, the
     history's chunks ``(seeds, methods, rows, ...)``, checkpointed after each with a
-    ``folder``, ``callback`` told after each."""
+    ``folder``, ``callback`` told after each; ``description`` names the programs in
+    :mod:`amppi.compile_cache` (``None``: not kept)."""
     plan, progress = compiled.spec.plan, compiled.progress
     path = None if folder is None else folder / storage.CHECKPOINT_FILE
     manifest = None if folder is None else storage.resumable(folder, record)
@@ -332,7 +399,7 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
         start = "the initial design" if plan.design_size else "the optimisers' start"
         lengths = set(_chunk_sizes(plan.iterations - plan.design_size, chunk_iterations))
         with progress.compiling(start + "".join(f" and {n}-iteration chunks" for n in lengths)):
-            init, advances = compiled.start_programs(values, keys, lengths)
+            init, advances = compiled.start_programs(values, keys, lengths, description)
         progress.run_clock()
         carry, design_history = init(values, keys)
         parts = [jax.device_get(design_history)]
@@ -353,7 +420,7 @@ def _run(compiled, values, keys, folder, record, chunk_iterations, callback):
         what = f"chunks of {' and '.join(map(str, sorted(missing)))} iterations"
         with progress.compiling(what):
             wanted = {n: ("advance", n, (values, carry)) for n in missing}
-            advances |= compiled.executables_for(wanted)
+            advances |= compiled.executables_for(wanted, description)
     progress.start()
     for n in sizes:
         carry, chunk = advances[n](values, carry)
