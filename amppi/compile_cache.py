@@ -46,6 +46,7 @@ __all__ = [
     "compile_and_store",
     "environment",
     "folder",
+    "folder_in",
     "load",
     "load_or_compile",
     "program_key",
@@ -84,6 +85,12 @@ def folder() -> Path | None:
     directory = jax.config.jax_compilation_cache_dir
     if not directory or not jax.config.jax_enable_compilation_cache:
         return None
+    return Path(directory) / _ENTRY
+
+
+def folder_in(directory: str | os.PathLike) -> Path:
+    """The store's folder in a persistent-cache folder ``directory``, as :func:`folder`
+    names it in JAX's: ``directory/amppi-executables``."""
     return Path(directory) / _ENTRY
 
 
@@ -311,6 +318,7 @@ def load_or_compile(
     description: Any,
     programs: Sequence[Hashable],
     args: Any = (),
+    where: Path | None = None,
 ) -> dict[Hashable, Any]:
     """``{program: compiled}`` for ``programs``, read from :func:`folder` where every one
     of them is stored there; else ``lower()`` (``{program: Lowered}``) compiled side by
@@ -322,8 +330,12 @@ def load_or_compile(
             ``None``: nothing is read or stored.
         programs: the programs' names.
         args: the arguments (or their shapes) of the first program's call, in each key.
+        where: the store's folder instead of :func:`folder` (:func:`folder_in`).
     """
-    where = None if description is None else folder()
+    if where is None:
+        where = None if description is None else folder()
+    elif description is None:
+        where = None
     keys = {p: program_key(name, [description, p], args) for p in programs}
     loaded = {p: load(where, key) for p, key in keys.items()}
     if all(program is not None for program in loaded.values()):

@@ -21,9 +21,9 @@ def _in_range(value: float, bounds: tuple[float, float]) -> bool:
 
 
 def test_pendulum_best_in_ranges_controller_steps_and_new_ranges_do_not_recompile(monkeypatch):
-    from amppi import compile_cache
+    from amppi.tuning import stored
 
-    monkeypatch.setattr(compile_cache, "folder", lambda: None)  # traced here, not loaded
+    monkeypatch.setattr(stored, "folder", lambda: None)  # traced here, not loaded
     traced = []  # the functions JAX traces (then lowers and compiles, or loads from cache)
     listening = [True]
 

@@ -134,7 +134,7 @@ class _Compiled:
             programs = compile_side_by_side(lower())
         else:
             programs = compile_cache.load_or_compile(
-                lower, "tune", description, names, (values, keys)
+                lower, "tune", description, names, (values, keys), stored.folder()
             )
         self.carry_shapes[key] = shapes = programs["init"].out_info[0]
         self.executables[key] = programs.pop("init")
@@ -166,7 +166,7 @@ class _Compiled:
             else:
                 args = next(iter(missing.values()))[2]
                 found = compile_cache.load_or_compile(
-                    lower, "tune", description, list(missing), args
+                    lower, "tune", description, list(missing), args, stored.folder()
                 )
             self.executables |= {keys[label]: program for label, program in found.items()}
         return {label: self.executables[key] for label, key in keys.items()}
@@ -244,7 +244,9 @@ def tune(
             moves once a chunk (``chunk_iterations`` sets how often) and no compiled
             program holds a host callback: JAX's persistent compilation cache keeps them
             and, for a system by name, :mod:`amppi.compile_cache` too, so that the same
-            call in a new process neither traces nor compiles them. ``False``: quiet.
+            call in a new process neither traces nor compiles them
+            (:func:`amppi.tuning.stored.folder`: JAX's cache folder, else amppi's, as
+            the sweep's: ``$JAX_CACHE_DIR`` or the user's cache). ``False``: quiet.
             ``"iteration"`` (an opt-in): a bar that moves every iteration, reported from
             inside the compiled scan by a host callback; such programs are compiled in
             every process (neither cache can keep them). The history is the same in

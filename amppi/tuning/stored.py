@@ -5,7 +5,7 @@ A stored program is loaded without tracing, so its key must cover every piece of
 the program traces. amppi's own code is covered by
 :func:`amppi.records.provenance.code_fingerprint` (the package's sources) and the traced
 libraries by :func:`amppi.compile_cache.environment` (their versions); a user's code is
-covered by nothing. So a run is kept only where all it traces is amppi's and the
+covered by nothing. So a run is kept (in :func:`folder`) only where all it traces is amppi's and the
 libraries': a built-in system given by name (``tune("pendulum", ...)``, no ``env=``
 among the overrides), registry methods only, and every static setting with an exact JSON
 form. A user's ``Env`` or ``Task`` object, a ``(name, factory)`` method, or an option
@@ -20,12 +20,30 @@ from __future__ import annotations
 import dataclasses
 import numbers
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
+import jax
+
+from amppi import compile_cache
 from amppi.optim import registry
 from amppi.records import provenance
+from amppi.workarounds import xla_flags
 
-__all__ = ["description", "exact_json"]
+__all__ = ["description", "exact_json", "folder"]
+
+
+def folder() -> Path | None:
+    """Where :func:`~amppi.tuning.tune` keeps its programs: :func:`amppi.compile_cache.folder`
+    (in JAX's persistent cache folder) where that cache has a folder; else, as the sweep,
+    in amppi's cache folder (:func:`amppi.workarounds.xla_flags.compilation_cache_dir`:
+    ``$JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/amppi/jax`` or ``~/.cache/amppi/jax``);
+    ``None`` (nothing kept) where JAX's cache is switched off
+    (``jax_enable_compilation_cache``)."""
+    found = compile_cache.folder()
+    if found is not None or not jax.config.jax_enable_compilation_cache:
+        return found
+    return compile_cache.folder_in(xla_flags.compilation_cache_dir())
 
 
 class _NoExactForm(TypeError):

@@ -1,9 +1,9 @@
 """``amppi.tune``'s compiled programs across processes (:mod:`amppi.tuning.compiled`,
 issue 40): a default call's programs hold no host callback and, for a system by name,
 are kept by :mod:`amppi.compile_cache`, so that the same call in a second process loads
-them (compiles nothing) and gives the same history; a user's Env is never stored; the
-history equals the per-iteration callback path's (``progress="iteration"``, tune's
-default before)."""
+them (compiles nothing) and gives the same history, in ``$JAX_CACHE_DIR`` with JAX's own
+cache unconfigured; a user's Env is never stored; the history equals the per-iteration
+callback path's (``progress="iteration"``, tune's default before)."""
 
 import json
 import os
@@ -19,12 +19,10 @@ from tests.experiments.test_sweep_compile import REPO
 TUNED = textwrap.dedent(
     """
     import json, sys
-    import jax
     from amppi import compile_cache
     import amppi
     from amppi.envs import Env, pendulum
 
-    jax.config.update("jax_compilation_cache_dir", sys.argv[1])
     seen = {"loaded": 0, "compiled": 0}
     load, compile_and_store = compile_cache.load, compile_cache.compile_and_store
 
@@ -48,7 +46,7 @@ TUNED = textwrap.dedent(
         out[name] = {"seen": dict(seen), "history": [a.tolist() for a in result.history]}
 
     run("named", "pendulum")
-    if sys.argv[2] == "user":  # pendulum's own functions as a user's Env: never stored
+    if sys.argv[1] == "user":  # pendulum's own functions as a user's Env: never stored
         task = amppi.envs.make("pendulum")
         own = {f: getattr(task, f) for f in ("action_low", "action_high", "true_theta",
                "temperature_range", "noise_std_range", "theta_mean_ranges", "theta_std_ranges")}
@@ -70,12 +68,13 @@ def test_a_second_process_loads_tune_s_programs_and_the_history_is_the_callback_
 
     def tune_process(then: str) -> dict:
         done = subprocess.run(
-            [sys.executable, "-c", TUNED, str(cache), then],
+            [sys.executable, "-c", TUNED, then],
             cwd=REPO,
             capture_output=True,
             text=True,
             timeout=600,
-            env=os.environ | {"JAX_PLATFORMS": "cpu"},
+            # JAX's own cache left unset, as in a user's script: amppi's folder is used
+            env=os.environ | {"JAX_PLATFORMS": "cpu", "JAX_CACHE_DIR": str(cache)},
         )
         assert done.returncode == 0, done.stderr
         return json.loads(done.stdout.strip().splitlines()[-1])

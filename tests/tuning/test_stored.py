@@ -60,3 +60,24 @@ def test_a_value_without_an_exact_json_form_is_refused():
     for value in (len, object(), {1: 2}):
         with pytest.raises(TypeError):
             stored.exact_json(value)
+
+
+def test_the_store_is_jax_s_cache_folder_else_amppi_s_and_none_with_jax_s_cache_off(
+    tmp_path, monkeypatch
+):
+    import jax
+
+    from amppi import compile_cache
+
+    before = jax.config.jax_compilation_cache_dir, jax.config.jax_enable_compilation_cache
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path / "jax"))
+        assert stored.folder() == compile_cache.folder() == tmp_path / "jax" / "amppi-executables"
+        jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.setenv("JAX_CACHE_DIR", str(tmp_path / "amppi"))
+        assert stored.folder() == tmp_path / "amppi" / "amppi-executables"
+        jax.config.update("jax_enable_compilation_cache", False)
+        assert stored.folder() is None
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before[0])
+        jax.config.update("jax_enable_compilation_cache", before[1])
