@@ -18,7 +18,8 @@ with that cache entry's bytes: re-serialised, such an executable is not whole on
 cannot be had (JAX's private cache interface changed), it is not stored. Programs holding
 a host callback or an effect (whose executables point into the process that made them)
 never are. The entries live in ``amppi-executables/`` of JAX's persistent cache folder
-(:func:`folder`; none while that cache is off); like that cache's entries they are
+(:func:`folder`: on for the sweep's command line, opt-in elsewhere, since the key cannot see
+code changed while a process runs); like that cache's entries they are
 loaded without checks, so the folder must be the user's own.
 """
 
@@ -78,12 +79,25 @@ _FORMAT = 1  # the entries' layout: bump when it changes
 _ENTRY = "amppi-executables"
 
 
+#: The environment variable that turns the store on (``1``) or off (anything else).
+SWITCH = "AMPPI_COMPILE_STORE"
+
+
 def folder() -> Path | None:
     """Where the executables are kept: ``amppi-executables/`` in JAX's persistent
-    compilation cache folder (``jax_compilation_cache_dir``); ``None`` while that cache is
-    disabled or has no folder."""
+    compilation cache folder (``jax_compilation_cache_dir``); ``None`` (nothing read or
+    stored) unless :data:`SWITCH` is ``1``, or while that cache is disabled or has no folder.
+
+    The key covers amppi's source files, not what a process changes in amppi while it runs
+    (a test's or a notebook's monkeypatch of a task or a function): a stored program made
+    before such a change would be loaded after it. So the store is on where nothing can have
+    changed the code: the sweep's command line (``amppi-sweep``, ``python -m
+    experiments.sweep``) turns it on for its fresh process unless :data:`SWITCH` is set; in
+    one's own Python, ``AMPPI_COMPILE_STORE=1`` turns it on."""
     directory = jax.config.jax_compilation_cache_dir
-    if not directory or not jax.config.jax_enable_compilation_cache:
+    if os.environ.get(SWITCH) != "1" or not directory:
+        return None
+    if not jax.config.jax_enable_compilation_cache:
         return None
     return Path(directory) / _ENTRY
 

@@ -14,6 +14,10 @@ xla_flags.configure()  # before JAX starts: MJX on the CPU needs fusion emitters
 # MuJoCo picks its OpenGL backend when first imported: offscreen rendering
 # (amppi/study/render.py) needs it chosen before any test imports mujoco.
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Tests patch tasks and functions in-process, which the compiled-program store's key cannot
+# see (amppi.compile_cache.folder): off, unless a test turns it on (also for the sweeps that
+# tests start as subprocesses, which inherit this).
+os.environ["AMPPI_COMPILE_STORE"] = "0"
 
 import jax  # noqa: E402
 

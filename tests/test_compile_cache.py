@@ -93,11 +93,35 @@ def cache_dir():
     jax.config.update("jax_compilation_cache_dir", before)
 
 
-def test_the_store_follows_jax_s_persistent_cache_folder(tmp_path, cache_dir):
+def test_the_store_follows_jax_s_persistent_cache_folder(tmp_path, cache_dir, monkeypatch):
+    monkeypatch.setenv(compile_cache.SWITCH, "1")
     cache_dir(str(tmp_path))
     assert compile_cache.folder() == tmp_path / "amppi-executables"
     cache_dir(None)
     assert compile_cache.folder() is None
+
+
+def test_the_store_is_on_only_where_its_switch_is_1(tmp_path, cache_dir, monkeypatch):
+    cache_dir(str(tmp_path))
+    for value in ("0", "", "yes"):
+        monkeypatch.setenv(compile_cache.SWITCH, value)
+        assert compile_cache.folder() is None
+    monkeypatch.delenv(compile_cache.SWITCH)
+    assert compile_cache.folder() is None  # one's own Python: off unless asked
+
+
+def test_the_sweep_s_command_line_turns_the_store_on_unless_told_otherwise(monkeypatch):
+    from amppi.study import entry, sweep
+
+    seen = []
+    monkeypatch.setattr(
+        sweep, "main", lambda argv: seen.append(os.environ.get("AMPPI_COMPILE_STORE"))
+    )
+    monkeypatch.delenv("AMPPI_COMPILE_STORE")
+    entry.main(["--no-progress"])
+    monkeypatch.setenv("AMPPI_COMPILE_STORE", "0")
+    entry.main(["--no-progress"])
+    assert seen == ["1", "0"]
 
 
 def test_a_program_served_by_jax_s_persistent_cache_is_stored_whole(store_here):
@@ -187,7 +211,7 @@ def test_a_second_sweep_process_runs_the_stored_programs_and_gives_the_same_rows
             capture_output=True,
             text=True,
             timeout=600,
-            env=os.environ | {"JAX_PLATFORMS": "cpu"},
+            env=os.environ | {"JAX_PLATFORMS": "cpu", "AMPPI_COMPILE_STORE": "1"},
         )
         assert done.returncode == 0, done.stderr
         return json.loads(done.stdout.strip().splitlines()[-1])

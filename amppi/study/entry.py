@@ -9,6 +9,7 @@ level 1 to them, and only then is the sweep, and with it JAX, imported; JAX read
 
 from __future__ import annotations
 
+import os
 import sys
 
 from amppi.study.arguments import check_args
@@ -21,6 +22,9 @@ def main(argv: list[str] | None = None) -> None:
     :func:`amppi.study.sweep.main` on it."""
     argv = sys.argv[1:] if argv is None else list(argv)
     check_args(argv)
+    # A fresh process, nothing in it patched: its programs may be kept and read back
+    # (amppi.compile_cache.folder says why only here).
+    os.environ.setdefault("AMPPI_COMPILE_STORE", "1")
     from amppi.study import sweep
 
     sweep.main(argv)

@@ -183,14 +183,14 @@ def test_a_rerun_reads_the_chunk_program_from_the_persistent_cache(tmp_path):
             capture_output=True,
             text=True,
             timeout=600,
-            env=os.environ | {"JAX_PLATFORMS": "cpu"},
+            env=os.environ | {"JAX_PLATFORMS": "cpu", "AMPPI_COMPILE_STORE": "0"},
         )
         assert done.returncode == 0, done.stderr
         return json.loads(done.stdout.strip().splitlines()[-1])
 
     cold = sweep_process("cold")
     assert any("advance" in name for name in cold["miss"]), cold
-    warm = sweep_process("warm")  # compiles nothing: amppi.compile_cache holds both programs
+    warm = sweep_process("warm")  # JAX's persistent cache serves both (the store is off)
     assert not [name for name in warm["miss"] if "advance" in name or "init" in name], warm
     assert _rows(tmp_path / "warm") == _rows(tmp_path / "cold")
     assert np.isfinite([float(r["g"]) for r in _rows(tmp_path / "warm")]).all()
