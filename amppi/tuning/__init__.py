@@ -27,7 +27,8 @@ there.
 
 Modules: :mod:`~amppi.tuning.compiled` (``tune``), :mod:`~amppi.tuning.host_loop`
 (``tune_host``), :mod:`~amppi.tuning.result` (``TuneResult``),
-:mod:`~amppi.tuning.user_task` (``as_task``), :mod:`~amppi.tuning.progress`.
+:mod:`~amppi.tuning.user_task` (``as_task``), :mod:`~amppi.tuning.progress`,
+:mod:`~amppi.tuning.stored` (which runs' compiled programs are kept across processes).
 """
 
 from amppi.tuning.compiled import tune
