@@ -14,8 +14,9 @@ cached by its functions' identity.
 
 Across processes: no program of a default call holds a host callback (progress is fed
 from Python after each chunk, as in the sweep), so JAX's persistent compilation cache
-keeps them; and where all the programs trace is amppi's (a system by name, registry
-methods: :mod:`amppi.tuning.stored`), the compiled executables are kept on disk by
+(where configured) keeps them; and with the store switched on (``AMPPI_COMPILE_STORE=1``)
+and all the programs trace amppi's (a system by name, registry methods:
+:mod:`amppi.tuning.stored`), the compiled executables are kept on disk by
 :mod:`amppi.compile_cache`, so that a rerun of the same call in a new process neither
 traces nor compiles them. A user's ``Env`` or ``Task`` object (code outside amppi, which
 no key covers) is never stored or loaded: its programs are compiled in every process.
@@ -242,8 +243,9 @@ def tune(
             while compiling, a bar of iterations with the best g, one final line. The
             bar is fed from Python after the initial design and after each chunk, so it
             moves once a chunk (``chunk_iterations`` sets how often) and no compiled
-            program holds a host callback: JAX's persistent compilation cache keeps them
-            and, for a system by name, :mod:`amppi.compile_cache` too, so that the same
+            program holds a host callback: JAX's persistent compilation cache (where
+            configured) keeps them and, for a system by name with
+            ``AMPPI_COMPILE_STORE=1``, :mod:`amppi.compile_cache` too, so that the same
             call in a new process neither traces nor compiles them
             (:func:`amppi.tuning.stored.folder`: JAX's cache folder, else amppi's, as
             the sweep's: ``$JAX_CACHE_DIR`` or the user's cache). ``False``: quiet.

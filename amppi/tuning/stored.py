@@ -3,22 +3,27 @@ the description they are kept by (:func:`description`).
 
 A stored program is loaded without tracing, so its key must cover every piece of code
 the program traces. amppi's own code is covered by
-:func:`amppi.records.provenance.code_fingerprint` (the package's sources) and the traced
-libraries by :func:`amppi.compile_cache.environment` (their versions); a user's code is
-covered by nothing. So a run is kept (in :func:`folder`) only where all it traces is amppi's and the
+:func:`amppi.records.provenance.code_fingerprint` (the package's source files) and the
+traced libraries by :func:`amppi.compile_cache.environment` (their versions); a user's
+code is covered by nothing. So a run is kept only where all it traces is amppi's and the
 libraries': a built-in system given by name (``tune("pendulum", ...)``, no ``env=``
 among the overrides), registry methods only, and every static setting with an exact JSON
 form. A user's ``Env`` or ``Task`` object, a ``(name, factory)`` method, or an option
 whose value is code (a callable) or has no exact JSON form makes :func:`description`
 ``None``: such a run's programs are compiled in every process and never stored or loaded
 (JAX's persistent cache, keyed by the lowered program itself, may still serve their XLA
-compile).
+compile where it is configured).
+
+Nor does the key see amppi code that a process patches or reloads while it runs, so the
+store is off unless switched on (``AMPPI_COMPILE_STORE=1``, :func:`folder`), as for every
+caller of :mod:`amppi.compile_cache` but the sweep's command line.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import numbers
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -34,15 +39,20 @@ __all__ = ["description", "exact_json", "folder"]
 
 
 def folder() -> Path | None:
-    """Where :func:`~amppi.tuning.tune` keeps its programs: :func:`amppi.compile_cache.folder`
-    (in JAX's persistent cache folder) where that cache has a folder; else, as the sweep,
-    in amppi's cache folder (:func:`amppi.workarounds.xla_flags.compilation_cache_dir`:
-    ``$JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/amppi/jax`` or ``~/.cache/amppi/jax``);
-    ``None`` (nothing kept) where JAX's cache is switched off
-    (``jax_enable_compilation_cache``)."""
+    """Where :func:`~amppi.tuning.tune` keeps its programs, where the store is on
+    (:data:`amppi.compile_cache.SWITCH`: ``AMPPI_COMPILE_STORE=1``; off by default, since
+    no key sees amppi code that a process patches or reloads while it runs):
+    :func:`amppi.compile_cache.folder` (in JAX's persistent cache folder) where that cache
+    has a folder; else amppi's cache folder, the sweep's
+    (:func:`amppi.workarounds.xla_flags.compilation_cache_dir`: ``$JAX_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/amppi/jax`` or ``~/.cache/amppi/jax``), so that a script need not
+    configure JAX's cache. ``None`` (nothing read or stored): the store is off, or JAX's
+    cache is switched off (``jax_enable_compilation_cache``)."""
     found = compile_cache.folder()
-    if found is not None or not jax.config.jax_enable_compilation_cache:
+    if found is not None or os.environ.get(compile_cache.SWITCH) != "1":
         return found
+    if not jax.config.jax_enable_compilation_cache:
+        return None
     return compile_cache.folder_in(xla_flags.compilation_cache_dir())
 
 

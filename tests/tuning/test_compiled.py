@@ -2,8 +2,9 @@
 issue 40): a default call's programs hold no host callback and, for a system by name,
 are kept by :mod:`amppi.compile_cache`, so that the same call in a second process loads
 them (compiles nothing) and gives the same history, in ``$JAX_CACHE_DIR`` with JAX's own
-cache unconfigured; a user's Env is never stored; the history equals the per-iteration
-callback path's (``progress="iteration"``, tune's default before)."""
+cache unconfigured (the store switched on: ``AMPPI_COMPILE_STORE=1``); a user's Env is
+never stored; the history equals the per-iteration callback path's
+(``progress="iteration"``, tune's default before)."""
 
 import json
 import os
@@ -74,7 +75,8 @@ def test_a_second_process_loads_tune_s_programs_and_the_history_is_the_callback_
             text=True,
             timeout=600,
             # JAX's own cache left unset, as in a user's script: amppi's folder is used
-            env=os.environ | {"JAX_PLATFORMS": "cpu", "JAX_CACHE_DIR": str(cache)},
+            env=os.environ
+            | {"JAX_PLATFORMS": "cpu", "JAX_CACHE_DIR": str(cache), "AMPPI_COMPILE_STORE": "1"},
         )
         assert done.returncode == 0, done.stderr
         return json.loads(done.stdout.strip().splitlines()[-1])

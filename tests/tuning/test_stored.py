@@ -62,9 +62,7 @@ def test_a_value_without_an_exact_json_form_is_refused():
             stored.exact_json(value)
 
 
-def test_the_store_is_jax_s_cache_folder_else_amppi_s_and_none_with_jax_s_cache_off(
-    tmp_path, monkeypatch
-):
+def test_the_store_is_jax_s_cache_folder_else_amppi_s_only_where_switched_on(tmp_path, monkeypatch):
     import jax
 
     from amppi import compile_cache
@@ -72,9 +70,15 @@ def test_the_store_is_jax_s_cache_folder_else_amppi_s_and_none_with_jax_s_cache_
     before = jax.config.jax_compilation_cache_dir, jax.config.jax_enable_compilation_cache
     try:
         jax.config.update("jax_compilation_cache_dir", str(tmp_path / "jax"))
+        monkeypatch.setenv("JAX_CACHE_DIR", str(tmp_path / "amppi"))
+        for value in ("0", ""):  # off unless asked: no key sees code patched in-process
+            monkeypatch.setenv(compile_cache.SWITCH, value)
+            assert stored.folder() is None
+        monkeypatch.delenv(compile_cache.SWITCH)
+        assert stored.folder() is None
+        monkeypatch.setenv(compile_cache.SWITCH, "1")
         assert stored.folder() == compile_cache.folder() == tmp_path / "jax" / "amppi-executables"
         jax.config.update("jax_compilation_cache_dir", None)
-        monkeypatch.setenv("JAX_CACHE_DIR", str(tmp_path / "amppi"))
         assert stored.folder() == tmp_path / "amppi" / "amppi-executables"
         jax.config.update("jax_enable_compilation_cache", False)
         assert stored.folder() is None
