@@ -26,6 +26,7 @@ loaded without checks, so the folder must be the user's own.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import importlib.metadata
 import io
@@ -108,6 +109,7 @@ def folder_in(directory: str | os.PathLike) -> Path:
     return Path(directory) / _ENTRY
 
 
+@functools.cache  # installed versions do not change while a process runs
 def _version(name: str) -> str | None:
     try:
         return importlib.metadata.version(name)
